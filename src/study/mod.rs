@@ -1,0 +1,11 @@
+//! Study rules: search spaces, outcomes, settings and the engine that turns them into suggestions.
+
+pub mod engine;
+pub mod outcome;
+pub mod settings;
+pub mod space;
+
+pub use engine::{Engine, Incumbent, Incumbents, Observation, Prediction, Suggestion};
+pub use outcome::{CollisionPenalty, Outcome};
+pub use settings::{EngineSettings, Hyperparameters, Strategy};
+pub use space::{Parameter, Space};
