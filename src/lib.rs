@@ -7,4 +7,5 @@
 //! - `storage` and [`http`]: SQLite persistence and the REST API.
 
 pub mod http;
+pub mod math;
 pub mod study;

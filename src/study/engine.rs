@@ -1,9 +1,22 @@
 //! The optimisation engine of one study: from settings and observations to the next points,
 //! the incumbents and predictions. Synchronous and free of I/O; all points are in the unit cube.
 
+use faer::Mat;
+use rand::RngExt;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::settings::{EngineSettings, Hyperparameters};
+use super::settings::{EngineSettings, Hyperparameters, Strategy};
+use crate::math::acquisition::SigmaPoints;
+use crate::math::design::latin_hypercube;
+use crate::math::gp::GaussianProcess;
+use crate::math::hyperparameters::{
+    Posterior, Prior, SliceSettings, advance_chains, kernel_of, maximum_a_posteriori, prior_mean,
+};
+use crate::math::kernel::PairwiseDifferences;
+use crate::math::maximise::{MaximiserSettings, maximise_unit_cube, to_matrix};
+use crate::math::mixture::Mixture;
+use crate::math::{mix_seed, seeded_rng};
 
 /// One modelled observation: a unit-cube point and its model target (quality, or penalised
 /// collision; see [`super::outcome::Outcome::target`]).
@@ -21,6 +34,8 @@ pub enum Origin {
     InitialDesign { index: usize },
     /// The maximiser of the acquisition function.
     Acquisition,
+    /// A uniform random point: past the initial design with no modelled observation yet.
+    Random,
 }
 
 /// A point proposed for evaluation.
@@ -123,13 +138,63 @@ pub fn validate(dims: usize, s: &EngineSettings) -> Result<(), SettingsError> {
     }
 }
 
+/// Seed-stream tags, so that each use of randomness draws from its own stream.
+const STREAM_DESIGN: u64 = 1;
+const STREAM_CHAIN: u64 = 2;
+const STREAM_MAXIMISER: u64 = 3;
+const STREAM_RANDOM: u64 = 4;
+
+/// Suggestions closer than this (unit-cube distance) to a pending or already chosen point are
+/// refused by the maximiser, so concurrent asks always get distinct points.
+const MIN_SEPARATION: f64 = 1e-6;
+
 /// The engine of one study. It caches the fitted model between calls; everything it returns is a
 /// deterministic function of its settings, the chain state it was restored with, and the
-/// sequence of calls it received.
+/// observations it is given.
 pub struct Engine {
     dims: usize,
     settings: EngineSettings,
     chain: Option<ChainState>,
+    design: Vec<Vec<f64>>,
+    sigma: SigmaPoints,
+    maximiser: MaximiserSettings,
+    fitted: Option<Fitted>,
+}
+
+/// Outputs are standardised before modelling: y_std = (y - mean) / scale.
+#[derive(Debug, Clone, Copy)]
+struct Standardisation {
+    mean: f64,
+    scale: f64,
+}
+
+/// The model conditioned on one set of observations.
+struct Fitted {
+    key: u64,
+    x: Mat<f64>,
+    y: Vec<f64>,
+    standardisation: Standardisation,
+    noise_variance: f64,
+    thetas: Vec<Vec<f64>>,
+    mixture: Mixture,
+    incumbents: Incumbents,
+    /// The value EI improves on, standardised: the best observed y for BO, u(x_ubo) for UBO.
+    improvement_target: f64,
+}
+
+fn observations_key(observations: &[Observation]) -> u64 {
+    // FNV-1a over the bit patterns; only used to recognise an unchanged data set in memory.
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |v: u64| {
+        h ^= v;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    };
+    eat(observations.len() as u64);
+    for o in observations {
+        o.x.iter().for_each(|v| eat(v.to_bits()));
+        eat(o.y.to_bits());
+    }
+    h
 }
 
 impl Engine {
@@ -145,11 +210,27 @@ impl Engine {
         chain: Option<ChainState>,
     ) -> Result<Self, SettingsError> {
         validate(dims, &settings)?;
+        let design = latin_hypercube(
+            settings.initial_design,
+            dims,
+            &mut seeded_rng(&[settings.seed, STREAM_DESIGN]),
+        );
+        let sigma = SigmaPoints::new(&settings.input_noise, settings.sigma_point_k);
         Ok(Self {
             dims,
             settings,
             chain,
+            design,
+            sigma,
+            maximiser: MaximiserSettings::default(),
+            fitted: None,
         })
+    }
+
+    /// Replaces the acquisition maximiser's effort (the default is the reference's).
+    pub fn with_maximiser(mut self, maximiser: MaximiserSettings) -> Self {
+        self.maximiser = maximiser;
+        self
     }
 
     pub fn dims(&self) -> usize {
@@ -160,6 +241,11 @@ impl Engine {
         &self.settings
     }
 
+    /// The Latin hypercube initial design, in the order it is served.
+    pub fn initial_design(&self) -> &[Vec<f64>] {
+        &self.design
+    }
+
     /// The chain state to persist after a call that refitted the model.
     pub fn chain_state(&self) -> Option<&ChainState> {
         self.chain.as_ref()
@@ -167,8 +253,9 @@ impl Engine {
 
     /// Proposes `count` points. `asked` is how many points this study has handed out before
     /// (initial-design points are served while `asked < initial_design`); `pending` are points
-    /// handed out and not yet told, entered as fantasies at the mixture mean so that every
-    /// suggestion differs from them.
+    /// handed out and not yet told. Pending points, and the earlier points of this batch, enter
+    /// the model as fantasies at the mixture mean ("kriging believer"), so every suggestion
+    /// differs from them.
     pub fn suggest(
         &mut self,
         asked: usize,
@@ -176,19 +263,278 @@ impl Engine {
         pending: &[Vec<f64>],
         count: usize,
     ) -> Vec<Suggestion> {
-        let _ = (asked, observations, pending, count);
-        todo!("engine under construction")
+        let mut chosen: Vec<Vec<f64>> = pending.to_vec();
+        let mut out = Vec::with_capacity(count);
+        for index in asked..asked + count {
+            let suggestion = if let Some(x) = self.design.get(index) {
+                Suggestion {
+                    x: x.clone(),
+                    origin: Origin::InitialDesign { index },
+                }
+            } else if observations.is_empty() {
+                let mut rng = seeded_rng(&[self.settings.seed, STREAM_RANDOM, index as u64]);
+                Suggestion {
+                    x: (0..self.dims).map(|_| rng.random::<f64>()).collect(),
+                    origin: Origin::Random,
+                }
+            } else {
+                Suggestion {
+                    x: self.maximise_acquisition(index, observations, &chosen),
+                    origin: Origin::Acquisition,
+                }
+            };
+            chosen.push(suggestion.x.clone());
+            out.push(suggestion);
+        }
+        out
     }
 
     /// Both incumbents for these observations (none when there are none).
     pub fn incumbents(&mut self, observations: &[Observation]) -> Incumbents {
-        let _ = observations;
-        todo!("engine under construction")
+        if observations.is_empty() {
+            return Incumbents::default();
+        }
+        self.fit(observations).incumbents.clone()
     }
 
-    /// The mixture's mean, standard deviation, EI and UEI at `points`.
+    /// The mixture's mean, standard deviation, EI and UEI at `points` (raw target scale).
+    /// Without observations there is no model and the result is empty.
     pub fn predict(&mut self, observations: &[Observation], points: &[Vec<f64>]) -> Vec<Prediction> {
-        let _ = (observations, points);
-        todo!("engine under construction")
+        if observations.is_empty() || points.is_empty() {
+            return Vec::new();
+        }
+        let sigma = self.sigma.clone();
+        let fitted = self.fit(observations);
+        let pts = to_matrix(points, fitted.x.ncols());
+        let Standardisation { mean, scale } = fitted.standardisation;
+        let (mu, var) = fitted.mixture.predict(pts.as_ref());
+        let ei = fitted
+            .mixture
+            .expected_improvement(pts.as_ref(), fitted.improvement_target);
+        let uei = fitted.mixture.unscented_expected_improvement(
+            pts.as_ref(),
+            &sigma,
+            fitted.improvement_target,
+        );
+        (0..points.len())
+            .map(|j| Prediction {
+                mean: mean + scale * mu[j],
+                std: scale * var[j].sqrt(),
+                ei: scale * ei[j],
+                uei: scale * uei[j],
+            })
+            .collect()
     }
+
+    /// The maximiser of the strategy's acquisition, given fantasies at `pending`.
+    fn maximise_acquisition(
+        &mut self,
+        index: usize,
+        observations: &[Observation],
+        pending: &[Vec<f64>],
+    ) -> Vec<f64> {
+        let dims = self.dims;
+        let strategy = self.settings.strategy;
+        let seed = self.settings.seed;
+        let sigma = self.sigma.clone();
+        let maximiser = self.maximiser;
+        let fitted = self.fit(observations);
+        let target = fitted.improvement_target;
+        let fantasised;
+        let mixture = if pending.is_empty() {
+            &fitted.mixture
+        } else {
+            fantasised = fitted.with_fantasies(pending);
+            &fantasised
+        };
+        let mut acquisition = |batch: &[Vec<f64>]| -> Vec<f64> {
+            let pts = to_matrix(batch, dims);
+            let mut values = match strategy {
+                Strategy::Bo => mixture.expected_improvement(pts.as_ref(), target),
+                Strategy::Ubo => mixture.unscented_expected_improvement(pts.as_ref(), &sigma, target),
+            };
+            for (v, x) in values.iter_mut().zip(batch) {
+                if pending.iter().any(|p| distance(p, x) < MIN_SEPARATION) {
+                    *v = f64::NEG_INFINITY;
+                }
+            }
+            values
+        };
+        let extra: Vec<Vec<f64>> = [&fitted.incumbents.observed, &fitted.incumbents.unscented]
+            .into_iter()
+            .flatten()
+            .map(|inc| inc.x.clone())
+            .collect();
+        let mut rng = seeded_rng(&[seed, STREAM_MAXIMISER, index as u64, observations.len() as u64]);
+        maximise_unit_cube(&mut acquisition, dims, &maximiser, &extra, &mut rng).0
+    }
+
+    /// The model for `observations`, refitted only when they changed.
+    fn fit(&mut self, observations: &[Observation]) -> &Fitted {
+        let key = observations_key(observations);
+        if self.fitted.as_ref().is_none_or(|f| f.key != key) {
+            let fitted = self.condition(key, observations);
+            self.fitted = Some(fitted);
+        }
+        self.fitted.as_ref().expect("just fitted")
+    }
+
+    fn condition(&mut self, key: u64, observations: &[Observation]) -> Fitted {
+        let n = observations.len();
+        let x = Mat::from_fn(n, self.dims, |i, k| observations[i].x[k]);
+        let raw: Vec<f64> = observations.iter().map(|o| o.y).collect();
+        let standardisation = standardise(&raw);
+        let y: Vec<f64> = raw
+            .iter()
+            .map(|v| (v - standardisation.mean) / standardisation.scale)
+            .collect();
+        let noise_variance = (self.settings.observation_noise / standardisation.scale).powi(2);
+        let diffs = PairwiseDifferences::new(x.as_ref());
+        let posterior = Posterior {
+            diffs: &diffs,
+            y: &y,
+            noise_variance,
+            prior: Prior::default(),
+        };
+        let thetas = self.hyperparameters(&posterior, n);
+        let particles: Vec<GaussianProcess> = thetas
+            .par_iter()
+            .filter_map(|t| {
+                GaussianProcess::fit_with(&diffs, x.as_ref(), &y, kernel_of(t), noise_variance).ok()
+            })
+            .collect();
+        let mixture = Mixture::new(particles);
+
+        let observed_best = argmax(&raw);
+        let u = mixture.unscented_mean(x.as_ref(), &self.sigma);
+        let unscented_best = argmax(&u);
+        let incumbents = Incumbents {
+            observed: Some(Incumbent {
+                index: observed_best,
+                x: observations[observed_best].x.clone(),
+                value: raw[observed_best],
+            }),
+            unscented: Some(Incumbent {
+                index: unscented_best,
+                x: observations[unscented_best].x.clone(),
+                value: standardisation.mean + standardisation.scale * u[unscented_best],
+            }),
+        };
+        let improvement_target = match self.settings.strategy {
+            Strategy::Bo => y[observed_best],
+            Strategy::Ubo => u[unscented_best],
+        };
+        Fitted {
+            key,
+            x,
+            y,
+            standardisation,
+            noise_variance,
+            thetas,
+            mixture,
+            incumbents,
+            improvement_target,
+        }
+    }
+
+    /// The hyperparameter particles for `n` observations, advancing the saved chain when the data
+    /// grew since it was last advanced.
+    fn hyperparameters(&mut self, posterior: &Posterior<'_>, n: usize) -> Vec<Vec<f64>> {
+        let seed = mix_seed(&[self.settings.seed, STREAM_CHAIN, n as u64]);
+        let start = prior_mean(self.dims, &posterior.prior);
+        let usable = |c: &ChainState, m: usize| {
+            c.particles.len() == m && c.particles.iter().all(|t| t.len() == self.dims + 1)
+        };
+        let thetas = match &self.settings.hyperparameters {
+            Hyperparameters::Fixed {
+                length_scales,
+                signal_variance,
+            } => {
+                let mut t: Vec<f64> = length_scales.iter().map(|l| l.ln()).collect();
+                t.push(signal_variance.ln());
+                return vec![t];
+            }
+            Hyperparameters::Mcmc {
+                particles,
+                burn_in,
+                sweeps,
+            } => match &self.chain {
+                Some(c) if usable(c, *particles) && c.observations == n => c.particles.clone(),
+                Some(c) if usable(c, *particles) => {
+                    let mut chains = c.particles.clone();
+                    advance_chains(posterior, &mut chains, *sweeps, SliceSettings::default(), seed);
+                    chains
+                }
+                _ => {
+                    let mut chains = vec![start; *particles];
+                    advance_chains(posterior, &mut chains, *burn_in, SliceSettings::default(), seed);
+                    chains
+                }
+            },
+            Hyperparameters::Map => match &self.chain {
+                Some(c) if usable(c, 1) && c.observations == n => c.particles.clone(),
+                other => {
+                    let from = other
+                        .as_ref()
+                        .filter(|c| usable(c, 1))
+                        .map_or(start, |c| c.particles[0].clone());
+                    vec![maximum_a_posteriori(posterior, &from, seed)]
+                }
+            },
+        };
+        self.chain = Some(ChainState {
+            observations: n,
+            particles: thetas.clone(),
+        });
+        thetas
+    }
+}
+
+impl Fitted {
+    /// The mixture conditioned also on `pending` points, each observed at the mixture mean.
+    fn with_fantasies(&self, pending: &[Vec<f64>]) -> Mixture {
+        let d = self.x.ncols();
+        let p = to_matrix(pending, d);
+        let believed = self.mixture.mean(p.as_ref());
+        let n = self.x.nrows();
+        let x = Mat::from_fn(n + pending.len(), d, |i, k| {
+            if i < n { self.x[(i, k)] } else { p[(i - n, k)] }
+        });
+        let y: Vec<f64> = self.y.iter().copied().chain(believed).collect();
+        let diffs = PairwiseDifferences::new(x.as_ref());
+        let particles: Vec<GaussianProcess> = self
+            .thetas
+            .par_iter()
+            .filter_map(|t| {
+                GaussianProcess::fit_with(&diffs, x.as_ref(), &y, kernel_of(t), self.noise_variance)
+                    .ok()
+            })
+            .collect();
+        Mixture::new(particles)
+    }
+}
+
+/// Mean and standard deviation of the outputs; a constant data set keeps scale 1.
+fn standardise(y: &[f64]) -> Standardisation {
+    let n = y.len() as f64;
+    let mean = y.iter().sum::<f64>() / n;
+    let var = y.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+    let scale = if var.sqrt() > 1e-12 * (1.0 + mean.abs()) {
+        var.sqrt()
+    } else {
+        1.0
+    };
+    Standardisation { mean, scale }
+}
+
+/// Index of the largest value (the first of equals).
+fn argmax(values: &[f64]) -> usize {
+    values
+        .iter()
+        .enumerate()
+        .fold(0, |best, (i, v)| if *v > values[best] { i } else { best })
+}
+
+fn distance(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(p, q)| (p - q).powi(2)).sum::<f64>().sqrt()
 }

@@ -1,0 +1,252 @@
+//! Gaussian-process regression with a Matérn 5/2 kernel (paper eq. 1, one hyperparameter sample).
+//!
+//! With K = k(X, X) + sigma_n^2 I = L L^T and alpha = K^-1 y:
+//! mu(x) = k(x, X) alpha, sigma^2(x) = k(x, x) - || L^-1 k(X, x) ||^2,
+//! log p(y | X) = -y^T alpha / 2 - sum_i log L_ii - n log(2 pi) / 2.
+//! Outputs are expected standardised by the caller; the prior mean is zero.
+
+use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
+use faer::{Mat, MatRef, Par, Side};
+
+use super::kernel::{Matern52, PairwiseDifferences};
+
+/// Relative jitters tried in turn when the Gram matrix is not numerically positive definite
+/// (duplicate points with tiny observation noise): each is multiplied by the signal variance.
+const JITTERS: [f64; 5] = [0.0, 1e-10, 1e-8, 1e-6, 1e-4];
+
+/// Predictions are computed this many points at a time to bound memory.
+const CHUNK: usize = 256;
+
+/// A GP conditioned on data for one set of hyperparameters.
+#[derive(Debug, Clone)]
+pub struct GaussianProcess {
+    kernel: Matern52,
+    /// Training inputs scaled by sqrt(5) / l (see [`Matern52::scale`]).
+    x_scaled: Mat<f64>,
+    chol: Mat<f64>,
+    alpha: Vec<f64>,
+    log_likelihood: f64,
+}
+
+/// The Gram matrix could not be factorised even with the largest jitter.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("the kernel matrix is not positive definite")]
+pub struct NotPositiveDefinite;
+
+/// The Cholesky factor of `gram`, adding the smallest jitter of [`JITTERS`] that works.
+fn factor(mut gram: Mat<f64>, signal_variance: f64) -> Result<Mat<f64>, NotPositiveDefinite> {
+    let mut added = 0.0;
+    for jitter in JITTERS {
+        let extra = jitter * signal_variance - added;
+        for i in 0..gram.nrows() {
+            gram[(i, i)] += extra;
+        }
+        added += extra;
+        if let Ok(llt) = gram.llt(Side::Lower) {
+            return Ok(llt.L().to_owned());
+        }
+    }
+    Err(NotPositiveDefinite)
+}
+
+/// Solves L L^T a = y.
+fn cholesky_solve(chol: &Mat<f64>, y: &[f64]) -> Vec<f64> {
+    let mut rhs = Mat::from_fn(y.len(), 1, |i, _| y[i]);
+    solve_lower_triangular_in_place(chol.as_ref(), rhs.as_mut(), Par::Seq);
+    faer::linalg::triangular_solve::solve_upper_triangular_in_place(
+        chol.transpose(),
+        rhs.as_mut(),
+        Par::Seq,
+    );
+    (0..y.len()).map(|i| rhs[(i, 0)]).collect()
+}
+
+/// The log marginal likelihood and the pieces that produced it.
+fn condition(
+    diffs: &PairwiseDifferences,
+    y: &[f64],
+    kernel: &Matern52,
+    noise_variance: f64,
+) -> Result<(Mat<f64>, Vec<f64>, f64), NotPositiveDefinite> {
+    let gram = diffs.gram(kernel, noise_variance);
+    let chol = factor(gram, kernel.signal_variance)?;
+    let alpha = cholesky_solve(&chol, y);
+    let n = y.len() as f64;
+    let fit: f64 = y.iter().zip(&alpha).map(|(a, b)| a * b).sum();
+    let log_det: f64 = (0..y.len()).map(|i| chol[(i, i)].ln()).sum();
+    let ll = -0.5 * fit - log_det - 0.5 * n * (2.0 * std::f64::consts::PI).ln();
+    Ok((chol, alpha, ll))
+}
+
+/// log p(y | X, kernel); minus infinity where the Gram matrix cannot be factorised.
+pub fn log_marginal_likelihood(
+    diffs: &PairwiseDifferences,
+    y: &[f64],
+    kernel: &Matern52,
+    noise_variance: f64,
+) -> f64 {
+    condition(diffs, y, kernel, noise_variance).map_or(f64::NEG_INFINITY, |(_, _, ll)| ll)
+}
+
+impl GaussianProcess {
+    /// Conditions the GP on rows of `x` (n x d) and outputs `y`.
+    pub fn fit(
+        x: MatRef<'_, f64>,
+        y: &[f64],
+        kernel: Matern52,
+        noise_variance: f64,
+    ) -> Result<Self, NotPositiveDefinite> {
+        Self::fit_with(&PairwiseDifferences::new(x), x, y, kernel, noise_variance)
+    }
+
+    /// As [`Self::fit`], reusing precomputed pairwise differences of `x`.
+    pub fn fit_with(
+        diffs: &PairwiseDifferences,
+        x: MatRef<'_, f64>,
+        y: &[f64],
+        kernel: Matern52,
+        noise_variance: f64,
+    ) -> Result<Self, NotPositiveDefinite> {
+        assert_eq!(x.nrows(), y.len(), "one output per input row");
+        let (chol, alpha, log_likelihood) = condition(diffs, y, &kernel, noise_variance)?;
+        Ok(Self {
+            x_scaled: kernel.scale(x),
+            kernel,
+            chol,
+            alpha,
+            log_likelihood,
+        })
+    }
+
+    pub fn kernel(&self) -> &Matern52 {
+        &self.kernel
+    }
+
+    pub fn log_likelihood(&self) -> f64 {
+        self.log_likelihood
+    }
+
+    /// Posterior means and variances of the latent function at the rows of `points`,
+    /// written into `means` and `variances` (one entry per row).
+    pub fn predict_into(&self, points: MatRef<'_, f64>, means: &mut [f64], variances: &mut [f64]) {
+        let s2 = self.kernel.signal_variance;
+        let mut start = 0;
+        while start < points.nrows() {
+            let len = CHUNK.min(points.nrows() - start);
+            let block = self.kernel.scale(points.subrows(start, len));
+            let mut cross = self.kernel.cross_scaled(self.x_scaled.as_ref(), block.as_ref());
+            for j in 0..len {
+                let col = cross.col(j);
+                means[start + j] = (0..col.nrows()).map(|i| col[i] * self.alpha[i]).sum();
+            }
+            solve_lower_triangular_in_place(self.chol.as_ref(), cross.as_mut(), Par::Seq);
+            for j in 0..len {
+                let col = cross.col(j);
+                let explained: f64 = (0..col.nrows()).map(|i| col[i] * col[i]).sum();
+                variances[start + j] = (s2 - explained).max(1e-12 * s2);
+            }
+            start += len;
+        }
+    }
+
+    /// Posterior means and variances at the rows of `points`.
+    pub fn predict(&self, points: MatRef<'_, f64>) -> (Vec<f64>, Vec<f64>) {
+        let mut means = vec![0.0; points.nrows()];
+        let mut variances = vec![0.0; points.nrows()];
+        self.predict_into(points, &mut means, &mut variances);
+        (means, variances)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Three points in 1-D with known kernel values: the posterior is computed by hand with an
+    /// explicit 3 x 3 inverse (Cramer's rule) and compared.
+    #[test]
+    fn three_point_posterior_matches_the_closed_form() {
+        let kernel = Matern52 {
+            length_scales: vec![0.5],
+            signal_variance: 2.0,
+        };
+        let xs = [0.1, 0.4, 0.8];
+        let ys = [0.3, -0.5, 1.2];
+        let noise = 0.01;
+        let x = Mat::from_fn(3, 1, |i, _| xs[i]);
+        let gp = GaussianProcess::fit(x.as_ref(), &ys, kernel.clone(), noise).unwrap();
+
+        let k = |a: f64, b: f64| kernel.value(&[a], &[b]);
+        let m: Vec<Vec<f64>> = (0..3)
+            .map(|i| {
+                (0..3)
+                    .map(|j| k(xs[i], xs[j]) + if i == j { noise } else { 0.0 })
+                    .collect()
+            })
+            .collect();
+        let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+        let cof = |r: usize, c: usize| {
+            let rows: Vec<usize> = (0..3).filter(|&i| i != r).collect();
+            let cols: Vec<usize> = (0..3).filter(|&j| j != c).collect();
+            let minor = m[rows[0]][cols[0]] * m[rows[1]][cols[1]]
+                - m[rows[0]][cols[1]] * m[rows[1]][cols[0]];
+            if (r + c) % 2 == 0 { minor } else { -minor }
+        };
+        let inv: Vec<Vec<f64>> = (0..3)
+            .map(|i| (0..3).map(|j| cof(j, i) / det).collect())
+            .collect();
+
+        let at = 0.55;
+        let kv: Vec<f64> = xs.iter().map(|&xi| k(at, xi)).collect();
+        let weights: Vec<f64> = (0..3)
+            .map(|i| (0..3).map(|j| inv[i][j] * ys[j]).sum())
+            .collect();
+        let mean: f64 = (0..3).map(|i| kv[i] * weights[i]).sum();
+        let quad: f64 = (0..3)
+            .map(|i| (0..3).map(|j| kv[i] * inv[i][j] * kv[j]).sum::<f64>())
+            .sum();
+        let var = 2.0 - quad;
+        let ll = -0.5 * (0..3).map(|i| ys[i] * weights[i]).sum::<f64>()
+            - 0.5 * det.ln()
+            - 1.5 * (2.0 * std::f64::consts::PI).ln();
+
+        let (mu, s2) = gp.predict(Mat::from_fn(1, 1, |_, _| at).as_ref());
+        assert!((mu[0] - mean).abs() < 1e-12, "{} vs {mean}", mu[0]);
+        assert!((s2[0] - var).abs() < 1e-12, "{} vs {var}", s2[0]);
+        assert!((gp.log_likelihood() - ll).abs() < 1e-10);
+    }
+
+    #[test]
+    fn duplicate_points_are_safe() {
+        let kernel = Matern52 {
+            length_scales: vec![0.2, 0.2],
+            signal_variance: 1.0,
+        };
+        let x = Mat::from_fn(4, 2, |i, j| if i < 3 { 0.5 } else { 0.1 * j as f64 });
+        let y = [1.0, 1.0, 1.0, -1.0];
+        let gp = GaussianProcess::fit(x.as_ref(), &y, kernel, 0.0).unwrap();
+        let (mu, var) = gp.predict(x.as_ref());
+        assert!(mu.iter().chain(&var).all(|v| v.is_finite()));
+        assert!((mu[0] - 1.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn batched_prediction_equals_one_at_a_time() {
+        let kernel = Matern52 {
+            length_scales: vec![0.3, 0.6, 0.4],
+            signal_variance: 1.3,
+        };
+        let x = Mat::from_fn(20, 3, |i, j| ((i * 13 + j * 7) % 17) as f64 / 17.0);
+        let y: Vec<f64> = (0..20).map(|i| (i as f64 * 0.7).sin()).collect();
+        let gp = GaussianProcess::fit(x.as_ref(), &y, kernel, 1e-6).unwrap();
+        let p = Mat::from_fn(600, 3, |i, j| ((i * 31 + j * 11) % 97) as f64 / 97.0);
+        let (mu, var) = gp.predict(p.as_ref());
+        for i in [0, 255, 256, 599] {
+            let (m1, v1) = gp.predict(p.subrows(i, 1));
+            assert_eq!(mu[i], m1[0]);
+            assert!((var[i] - v1[0]).abs() < 1e-14);
+        }
+    }
+}

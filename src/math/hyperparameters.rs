@@ -1,0 +1,159 @@
+//! The posterior over kernel hyperparameters and the samplers that draw from it.
+//!
+//! theta = (log l_1, ..., log l_d, log s2) for the Matérn 5/2 ARD kernel on standardised outputs.
+//! Priors (independent): log l_k ~ N(1, 10^2), the reference library's, nearly flat over the
+//! allowed range, so that the data decide between smooth and narrow features; log s2 ~ N(0, 1.5^2)
+//! around the standardised output variance. Hard bounds keep the sampler away from numerically
+//! meaningless values: l in [0.005, 20], s2 in [1e-3, 1e3]. (The reference library fixes s2 by
+//! hand and does not standardise outputs; standardising and sampling s2 removes the hand-tuning.)
+
+use rayon::prelude::*;
+
+use super::gp::log_marginal_likelihood;
+use super::kernel::{Matern52, PairwiseDifferences};
+use super::maximise::compass_search;
+use super::seeded_rng;
+use super::slice;
+
+/// Independent Gaussian priors on the log hyperparameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Prior {
+    pub log_length_mean: f64,
+    pub log_length_sd: f64,
+    pub log_signal_mean: f64,
+    pub log_signal_sd: f64,
+}
+
+impl Default for Prior {
+    fn default() -> Self {
+        Self {
+            log_length_mean: 1.0,
+            log_length_sd: 10.0,
+            log_signal_mean: 0.0,
+            log_signal_sd: 1.5,
+        }
+    }
+}
+
+const LOG_LENGTH_BOUNDS: (f64, f64) = (-5.298_317_366_548_036, 2.995_732_273_553_991); // ln 0.005, ln 20
+const LOG_SIGNAL_BOUNDS: (f64, f64) = (-6.907_755_278_982_137, 6.907_755_278_982_137); // ln 1e-3, ln 1e3
+
+/// The kernel that `theta` stands for.
+pub fn kernel_of(theta: &[f64]) -> Matern52 {
+    let (logs, signal) = theta.split_at(theta.len() - 1);
+    Matern52 {
+        length_scales: logs.iter().map(|v| v.exp()).collect(),
+        signal_variance: signal[0].exp(),
+    }
+}
+
+/// The prior mean of theta for `dims` inputs: the chains' starting point.
+pub fn prior_mean(dims: usize, prior: &Prior) -> Vec<f64> {
+    let mut theta = vec![prior.log_length_mean; dims];
+    theta.push(prior.log_signal_mean);
+    theta
+}
+
+/// log p(theta | X, y) up to a constant: log marginal likelihood plus log prior.
+pub struct Posterior<'a> {
+    pub diffs: &'a PairwiseDifferences,
+    pub y: &'a [f64],
+    pub noise_variance: f64,
+    pub prior: Prior,
+}
+
+impl Posterior<'_> {
+    pub fn bounds(&self, dims: usize) -> (Vec<f64>, Vec<f64>) {
+        let mut lo = vec![LOG_LENGTH_BOUNDS.0; dims];
+        let mut hi = vec![LOG_LENGTH_BOUNDS.1; dims];
+        lo.push(LOG_SIGNAL_BOUNDS.0);
+        hi.push(LOG_SIGNAL_BOUNDS.1);
+        (lo, hi)
+    }
+
+    pub fn log_density(&self, theta: &[f64]) -> f64 {
+        let (logs, signal) = theta.split_at(theta.len() - 1);
+        let in_bounds = logs
+            .iter()
+            .all(|v| (LOG_LENGTH_BOUNDS.0..=LOG_LENGTH_BOUNDS.1).contains(v))
+            && (LOG_SIGNAL_BOUNDS.0..=LOG_SIGNAL_BOUNDS.1).contains(&signal[0]);
+        if !in_bounds {
+            return f64::NEG_INFINITY;
+        }
+        let p = &self.prior;
+        let log_prior = -0.5
+            * logs
+                .iter()
+                .map(|v| ((v - p.log_length_mean) / p.log_length_sd).powi(2))
+                .sum::<f64>()
+            - 0.5 * ((signal[0] - p.log_signal_mean) / p.log_signal_sd).powi(2);
+        log_prior + log_marginal_likelihood(self.diffs, self.y, &kernel_of(theta), self.noise_variance)
+    }
+}
+
+/// Slice-sampler tuning: initial bracket width (log units) and the stepping-out limit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SliceSettings {
+    pub width: f64,
+    pub max_steps: usize,
+}
+
+impl Default for SliceSettings {
+    fn default() -> Self {
+        Self {
+            width: 1.5,
+            max_steps: 10,
+        }
+    }
+}
+
+/// Advances each chain by `sweeps` slice-sampling sweeps, in parallel. Chain `i` draws from its
+/// own random stream derived from `seed` and `i`, so the result does not depend on scheduling.
+pub fn advance_chains(
+    posterior: &Posterior<'_>,
+    chains: &mut [Vec<f64>],
+    sweeps: usize,
+    settings: SliceSettings,
+    seed: u64,
+) {
+    chains.par_iter_mut().enumerate().for_each(|(i, theta)| {
+        let mut rng = seeded_rng(&[seed, i as u64]);
+        let widths = vec![settings.width; theta.len()];
+        let mut log_density = |t: &[f64]| posterior.log_density(t);
+        let mut logp = log_density(theta);
+        for _ in 0..sweeps {
+            logp = slice::sweep(
+                theta,
+                logp,
+                &mut log_density,
+                &widths,
+                settings.max_steps,
+                &mut rng,
+            );
+        }
+    });
+}
+
+/// The posterior mode: a short slice-sampling run explores, the best state visited is refined by
+/// compass search.
+pub fn maximum_a_posteriori(posterior: &Posterior<'_>, start: &[f64], seed: u64) -> Vec<f64> {
+    let mut rng = seeded_rng(&[seed, u64::MAX]);
+    let settings = SliceSettings::default();
+    let widths = vec![settings.width; start.len()];
+    let mut log_density = |t: &[f64]| posterior.log_density(t);
+    let mut theta = start.to_vec();
+    let mut logp = log_density(&theta);
+    let mut best = (theta.clone(), logp);
+    for _ in 0..30 {
+        logp = slice::sweep(&mut theta, logp, &mut log_density, &widths, settings.max_steps, &mut rng);
+        if logp > best.1 {
+            best = (theta.clone(), logp);
+        }
+    }
+    let (lo, hi) = posterior.bounds(start.len() - 1);
+    let mut batch = |points: &[Vec<f64>]| -> Vec<f64> {
+        points.par_iter().map(|t| posterior.log_density(t)).collect()
+    };
+    let refined = compass_search(&mut batch, vec![best], &lo, &hi, 0.5, 1e-4, 200);
+    refined.into_iter().next().expect("one start").0
+}

@@ -1,0 +1,104 @@
+//! The predictive distribution marginalised over hyperparameter samples: an equally weighted
+//! mixture of m Gaussian processes (paper eq. 1), and the acquisition functions over it.
+
+use faer::MatRef;
+use rayon::prelude::*;
+
+use super::acquisition::{SigmaPoints, expected_improvement};
+use super::gp::GaussianProcess;
+
+/// Equally weighted GP particles sharing one data set.
+#[derive(Debug, Clone)]
+pub struct Mixture {
+    particles: Vec<GaussianProcess>,
+}
+
+/// Per-particle means and variances at a batch of points: `[particle][point]`.
+struct ParticlePredictions {
+    means: Vec<Vec<f64>>,
+    variances: Vec<Vec<f64>>,
+}
+
+impl Mixture {
+    pub fn new(particles: Vec<GaussianProcess>) -> Self {
+        assert!(!particles.is_empty(), "a mixture needs a particle");
+        Self { particles }
+    }
+
+    pub fn particles(&self) -> &[GaussianProcess] {
+        &self.particles
+    }
+
+    /// Every particle's prediction, particles in parallel (each result depends only on its
+    /// particle, so the outcome is the same on any number of threads).
+    fn predict_particles(&self, points: MatRef<'_, f64>) -> ParticlePredictions {
+        let (means, variances) = self
+            .particles
+            .par_iter()
+            .map(|gp| gp.predict(points))
+            .unzip();
+        ParticlePredictions { means, variances }
+    }
+
+    /// Mixture mean and variance: E[mu_i] and E[sigma_i^2 + mu_i^2] - E[mu_i]^2.
+    pub fn predict(&self, points: MatRef<'_, f64>) -> (Vec<f64>, Vec<f64>) {
+        let p = self.predict_particles(points);
+        let m = self.particles.len() as f64;
+        (0..points.nrows())
+            .map(|j| {
+                let mean = p.means.iter().map(|mu| mu[j]).sum::<f64>() / m;
+                let second = p
+                    .means
+                    .iter()
+                    .zip(&p.variances)
+                    .map(|(mu, var)| var[j] + mu[j] * mu[j])
+                    .sum::<f64>()
+                    / m;
+                (mean, (second - mean * mean).max(0.0))
+            })
+            .unzip()
+    }
+
+    /// The mixture mean alone.
+    pub fn mean(&self, points: MatRef<'_, f64>) -> Vec<f64> {
+        let p = self.predict_particles(points);
+        let m = self.particles.len() as f64;
+        (0..points.nrows())
+            .map(|j| p.means.iter().map(|mu| mu[j]).sum::<f64>() / m)
+            .collect()
+    }
+
+    /// EI over the mixture: the average of the particles' closed-form EIs (paper eq. 3).
+    pub fn expected_improvement(&self, points: MatRef<'_, f64>, incumbent: f64) -> Vec<f64> {
+        let p = self.predict_particles(points);
+        let m = self.particles.len() as f64;
+        (0..points.nrows())
+            .map(|j| {
+                p.means
+                    .iter()
+                    .zip(&p.variances)
+                    .map(|(mu, var)| expected_improvement(mu[j], var[j].sqrt(), incumbent))
+                    .sum::<f64>()
+                    / m
+            })
+            .collect()
+    }
+
+    /// UEI(x) = sum_i w_i EI(x(i)) over the sigma points of x (paper eq. 7).
+    pub fn unscented_expected_improvement(
+        &self,
+        points: MatRef<'_, f64>,
+        sigma: &SigmaPoints,
+        incumbent: f64,
+    ) -> Vec<f64> {
+        let expanded = sigma.expand(points);
+        sigma.combine(&self.expected_improvement(expanded.as_ref(), incumbent))
+    }
+
+    /// The unscented outcome u(x) = sum_i w_i mean(x(i)), the mixture mean averaged over the
+    /// sigma points (paper eq. 8, with the mean taken over all particles).
+    pub fn unscented_mean(&self, points: MatRef<'_, f64>, sigma: &SigmaPoints) -> Vec<f64> {
+        let expanded = sigma.expand(points);
+        sigma.combine(&self.mean(expanded.as_ref()))
+    }
+}

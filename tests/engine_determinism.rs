@@ -1,0 +1,92 @@
+//! The engine's contract with storage: same inputs, same bits; a restored chain continues exactly;
+//! batches and pending points never repeat a point.
+
+use ubo::study::engine::ChainState;
+use ubo::study::{Engine, EngineSettings, Observation, Strategy};
+
+fn observations(n: usize) -> Vec<Observation> {
+    (0..n)
+        .map(|i| {
+            let x = vec![(i as f64 * 0.37) % 1.0, (i as f64 * 0.61) % 1.0];
+            let y = (6.0 * x[0]).sin() + (4.0 * x[1]).cos() * x[0];
+            Observation { x, y }
+        })
+        .collect()
+}
+
+fn settings(seed: u64) -> EngineSettings {
+    let mut s = EngineSettings::paper(2, Strategy::Ubo, seed);
+    s.initial_design = 4;
+    s
+}
+
+#[test]
+fn same_seed_settings_and_observations_give_the_same_bits() {
+    let data = observations(12);
+    let run = || {
+        let mut engine = Engine::new(2, settings(9)).unwrap();
+        // Grow the data one observation at a time, as a study does.
+        let mut last = Vec::new();
+        for n in 6..=12 {
+            last = engine.suggest(n, &data[..n], &[], 2);
+        }
+        (last, engine.chain_state().cloned())
+    };
+    let (a, chain_a) = run();
+    let (b, chain_b) = run();
+    assert_eq!(a, b);
+    assert_eq!(chain_a, chain_b);
+    let other = Engine::new(2, settings(10)).unwrap().suggest(12, &data, &[], 1);
+    assert_ne!(other[0].x, a[0].x, "another seed gives another suggestion");
+}
+
+#[test]
+fn a_restored_chain_continues_exactly() {
+    let data = observations(14);
+    let mut original = Engine::new(2, settings(3)).unwrap();
+    original.suggest(10, &data[..10], &[], 1);
+    let saved: ChainState = original.chain_state().cloned().unwrap();
+    let json = serde_json::to_string(&saved).unwrap();
+
+    let restored_chain: ChainState = serde_json::from_str(&json).unwrap();
+    let mut restored = Engine::restore(2, settings(3), Some(restored_chain)).unwrap();
+    assert_eq!(
+        original.suggest(10, &data[..10], &[], 1),
+        restored.suggest(10, &data[..10], &[], 1)
+    );
+    assert_eq!(
+        original.suggest(14, &data, &[], 1),
+        restored.suggest(14, &data, &[], 1)
+    );
+}
+
+#[test]
+fn batches_and_pending_points_are_distinct() {
+    let data = observations(10);
+    let mut engine = Engine::new(2, settings(5)).unwrap();
+    let first = engine.suggest(10, &data, &[], 4);
+    let mut all: Vec<Vec<f64>> = first.iter().map(|s| s.x.clone()).collect();
+    let second = engine.suggest(14, &data, &all, 4);
+    all.extend(second.iter().map(|s| s.x.clone()));
+    for i in 0..all.len() {
+        for j in 0..i {
+            let d: f64 = all[i].iter().zip(&all[j]).map(|(a, b)| (a - b).powi(2)).sum();
+            assert!(d.sqrt() > 1e-6, "points {i} and {j} coincide: {:?}", all[i]);
+        }
+    }
+}
+
+#[test]
+fn the_initial_design_comes_first_then_the_model() {
+    use ubo::study::engine::Origin;
+    let mut engine = Engine::new(2, settings(1)).unwrap();
+    let design = engine.initial_design().to_vec();
+    let s = engine.suggest(0, &[], &[], 5);
+    for (i, sug) in s.iter().take(4).enumerate() {
+        assert_eq!(sug.origin, Origin::InitialDesign { index: i });
+        assert_eq!(sug.x, design[i]);
+    }
+    assert_eq!(s[4].origin, Origin::Random);
+    let data = observations(4);
+    assert_eq!(engine.suggest(4, &data, &[], 1)[0].origin, Origin::Acquisition);
+}
