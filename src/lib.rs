@@ -8,4 +8,6 @@
 
 pub mod http;
 pub mod math;
+pub mod storage;
 pub mod study;
+pub mod wire;

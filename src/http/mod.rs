@@ -1,23 +1,122 @@
-//! The REST API: router, handlers and the `serve` entry point.
+//! The REST API: router, shared state and the [`serve`] entry point.
+//!
+//! Handlers are thin: they parse (extractors in [`extract`], checks in `convert`), call storage
+//! or the engine service, and render wire types. Every error leaves as a problem body.
 
-use axum::{Router, routing::get};
+pub mod bench;
+mod convert;
+mod engines;
+pub mod error;
+mod extract;
+mod metrics;
+mod model;
+pub mod openapi;
+mod ops;
+mod paging;
+mod service;
+mod studies;
+mod trials;
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use axum::Router;
+use axum::middleware;
+use axum::routing::{get, post};
 use tokio::net::TcpListener;
+use tower_http::limit::RequestBodyLimitLayer;
+use tower_http::trace::TraceLayer;
+
+use crate::storage::{Db, Durability};
+
+pub use engines::EngineCache;
+pub use metrics::Metrics;
+
+/// The largest request body accepted, in bytes.
+pub const BODY_LIMIT: usize = 1 << 20;
+
+/// What every handler shares.
+#[derive(Clone)]
+pub struct AppState {
+    pub db: Db,
+    pub engines: Arc<EngineCache>,
+    pub metrics: Arc<Metrics>,
+}
+
+impl AppState {
+    pub fn new(db: Db) -> Self {
+        Self {
+            db,
+            engines: Arc::default(),
+            metrics: Arc::default(),
+        }
+    }
+}
 
 /// Builds the application router.
-pub fn router() -> Router {
-    Router::new().route("/healthz", get(healthz))
+pub fn router(state: AppState) -> Router {
+    Router::new()
+        .route("/healthz", get(ops::healthz))
+        .route("/metrics", get(ops::metrics))
+        .route("/openapi.json", get(ops::openapi))
+        .route("/v1/studies", post(studies::create).get(studies::list))
+        .route(
+            "/v1/studies/{study_id}",
+            get(studies::get).delete(studies::delete),
+        )
+        .route("/v1/studies/{study_id}/progress", get(studies::progress))
+        .route("/v1/studies/{study_id}/ask", post(trials::ask))
+        .route(
+            "/v1/studies/{study_id}/trials",
+            get(trials::list).post(trials::import),
+        )
+        .route("/v1/studies/{study_id}/trials/{trial_id}", get(trials::get))
+        .route(
+            "/v1/studies/{study_id}/trials/{trial_id}/tell",
+            post(trials::tell),
+        )
+        .route("/v1/studies/{study_id}/best", get(model::best))
+        .route("/v1/studies/{study_id}/predict", post(model::predict))
+        .fallback(error::route_not_found)
+        .layer(RequestBodyLimitLayer::new(BODY_LIMIT))
+        .layer(middleware::from_fn(error::problem_bodies))
+        .layer(TraceLayer::new_for_http())
+        .layer(middleware::from_fn_with_state(
+            state.clone(),
+            metrics::count_requests,
+        ))
+        .with_state(state)
 }
 
-async fn healthz() -> &'static str {
-    "ok"
+/// Where the server keeps its data.
+#[derive(Debug, Clone)]
+pub struct ServerConfig {
+    /// The SQLite database file, created if missing.
+    pub db: PathBuf,
+    pub durability: Durability,
 }
 
-/// Serves the API on `listener` until `shutdown` resolves.
+impl ServerConfig {
+    pub fn new(db: impl Into<PathBuf>) -> Self {
+        Self {
+            db: db.into(),
+            durability: Durability::default(),
+        }
+    }
+}
+
+/// Opens the database (applying migrations) and serves the API on `listener` until `shutdown`
+/// resolves; in-flight requests finish first.
 pub async fn serve(
     listener: TcpListener,
+    config: ServerConfig,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
-) -> std::io::Result<()> {
-    axum::serve(listener, router())
+) -> anyhow::Result<()> {
+    let db = Db::open(&config.db, config.durability).await?;
+    let app = router(AppState::new(db.clone()));
+    axum::serve(listener, app)
         .with_graceful_shutdown(shutdown)
-        .await
+        .await?;
+    db.close().await;
+    Ok(())
 }

@@ -1,0 +1,330 @@
+//! `ubo bench http`: a load benchmark of the server on loopback.
+//!
+//! 1. Tell throughput: `tells` pending trials are stored directly, then `clients` concurrent
+//!    HTTP clients tell them all; throughput = tells / wall time of the telling.
+//! 2. Ask overhead: a 3-D study with the default (paper) settings gets `observations` imported
+//!    trials; then each of `asks` timed asks is followed by an abandoning tell, so every ask sees
+//!    the same n. The server reports the engine's time in `Server-Timing`; the added latency is
+//!    the client's round trip minus that.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+use tokio::net::TcpListener;
+
+use crate::storage::{AskedTrial, Db, Durability};
+use crate::wire::{self, Id, TrialOrigin};
+
+use super::{AppState, router};
+
+/// Options of the HTTP benchmark.
+#[derive(Debug, Clone, clap::Args)]
+pub struct HttpBenchArgs {
+    /// Tells to time.
+    #[arg(long, default_value_t = 5000)]
+    pub tells: usize,
+    /// Concurrent HTTP clients telling.
+    #[arg(long, default_value_t = 16)]
+    pub clients: usize,
+    /// Observations in the model while asks are timed.
+    #[arg(long, default_value_t = 160)]
+    pub observations: usize,
+    /// Asks to time (after one untimed warm-up ask, which runs the MCMC burn-in).
+    #[arg(long, default_value_t = 20)]
+    pub asks: usize,
+    #[arg(long, value_enum, default_value_t = Durability::Process)]
+    pub durability: Durability,
+    /// Also write the JSON report to this file.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+/// Quantiles of a set of durations, in milliseconds.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    pub median_ms: f64,
+    pub p95_ms: f64,
+    pub mean_ms: f64,
+}
+
+impl Summary {
+    fn of(durations: &[Duration]) -> Self {
+        let mut ms: Vec<f64> = durations.iter().map(|d| d.as_secs_f64() * 1e3).collect();
+        ms.sort_by(f64::total_cmp);
+        let at = |q: f64| ms[((ms.len() - 1) as f64 * q).round() as usize];
+        Self {
+            median_ms: at(0.5),
+            p95_ms: at(0.95),
+            mean_ms: ms.iter().sum::<f64>() / ms.len() as f64,
+        }
+    }
+}
+
+/// The benchmark's results.
+#[derive(Debug, Clone, Serialize)]
+pub struct HttpBenchReport {
+    pub durability: String,
+    pub clients: usize,
+    pub tells: usize,
+    pub tells_per_second: f64,
+    pub tell_latency: Summary,
+    pub observations: usize,
+    pub asks: usize,
+    pub ask_round_trip: Summary,
+    pub ask_engine: Summary,
+    pub ask_added: Summary,
+}
+
+/// Runs the benchmark and prints a table and the JSON report.
+pub async fn run(args: HttpBenchArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(args.tells > 0 && args.clients > 0 && args.asks > 0, "counts must be positive");
+    let dir = std::env::temp_dir().join(format!("ubo-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let result = run_in(&args, &dir.join("bench.db")).await;
+    let _ = std::fs::remove_dir_all(&dir);
+    let report = result?;
+    print_table(&report);
+    let json = serde_json::to_string_pretty(&report)?;
+    println!("{json}");
+    if let Some(path) = &args.json {
+        std::fs::write(path, format!("{json}\n"))?;
+    }
+    Ok(())
+}
+
+async fn run_in(args: &HttpBenchArgs, db_path: &std::path::Path) -> anyhow::Result<HttpBenchReport> {
+    let db = Db::open(db_path, args.durability).await?;
+    let listener = TcpListener::bind("127.0.0.1:0").await?;
+    let base = format!("http://{}", listener.local_addr()?);
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(
+        axum::serve(listener, router(AppState::new(db.clone())))
+            .with_graceful_shutdown(async {
+                let _ = stopped.await;
+            })
+            .into_future(),
+    );
+    let client = reqwest::Client::new();
+    let (tells_per_second, tell_latency) = bench_tells(args, &db, &client, &base).await?;
+    let (round_trip, engine) = bench_asks(args, &client, &base).await?;
+    let added: Vec<Duration> = round_trip
+        .iter()
+        .zip(&engine)
+        .map(|(r, e)| r.saturating_sub(*e))
+        .collect();
+    let _ = stop.send(());
+    server.await??;
+    db.close().await;
+    Ok(HttpBenchReport {
+        durability: format!("{:?}", args.durability).to_lowercase(),
+        clients: args.clients,
+        tells: args.tells,
+        tells_per_second,
+        tell_latency: Summary::of(&tell_latency),
+        observations: args.observations,
+        asks: args.asks,
+        ask_round_trip: Summary::of(&round_trip),
+        ask_engine: Summary::of(&engine),
+        ask_added: Summary::of(&added),
+    })
+}
+
+fn study_request(name: &str, dims: usize, initial_design: u32) -> wire::StudyCreate {
+    wire::StudyCreate {
+        name: name.to_owned(),
+        parameters: (0..dims)
+            .map(|i| wire::ParameterSpec {
+                name: format!("x{i}"),
+                low: 0.0,
+                high: 1.0,
+            })
+            .collect(),
+        strategy: wire::Strategy::Ubo,
+        input_noise: None,
+        sigma_point_k: None,
+        initial_design: Some(initial_design),
+        budget: None,
+        collision_penalty: None,
+        observation_noise: None,
+        hyperparameters: None,
+        seed: Some(1),
+        metadata: None,
+    }
+}
+
+async fn create_study(
+    client: &reqwest::Client,
+    base: &str,
+    request: &wire::StudyCreate,
+) -> anyhow::Result<wire::Study> {
+    let response = client
+        .post(format!("{base}/v1/studies"))
+        .json(request)
+        .send()
+        .await?;
+    anyhow::ensure!(response.status().is_success(), "create study: {}", response.text().await?);
+    Ok(response.json().await?)
+}
+
+/// A smooth test function on [0, 1]^d.
+fn objective(x: &[f64]) -> f64 {
+    x.iter()
+        .enumerate()
+        .map(|(i, v)| (3.0 * v + i as f64).sin() * (-(v - 0.4).powi(2)).exp())
+        .sum()
+}
+
+/// A deterministic low-discrepancy point (additive recurrence), for trials the bench makes up.
+fn point(i: usize, dims: usize) -> Vec<f64> {
+    const ALPHAS: [f64; 4] = [0.618_033_988_7, 0.754_877_666_2, 0.569_840_290_9, 0.445_041_867_9];
+    (0..dims)
+        .map(|d| ((i as f64 + 0.5) * ALPHAS[d % ALPHAS.len()]).fract())
+        .collect()
+}
+
+async fn bench_tells(
+    args: &HttpBenchArgs,
+    db: &Db,
+    client: &reqwest::Client,
+    base: &str,
+) -> anyhow::Result<(f64, Vec<Duration>)> {
+    let study = create_study(client, base, &study_request("bench-tell", 3, 20)).await?;
+    let pending: Vec<AskedTrial> = (0..args.tells)
+        .map(|i| AskedTrial {
+            origin: TrialOrigin::Acquisition,
+            design_index: None,
+            point: point(i, 3),
+        })
+        .collect();
+    let mut ids = Vec::with_capacity(args.tells);
+    for chunk in pending.chunks(500) {
+        let stored = db.insert_asked(study.id, None, chunk, None).await?;
+        ids.extend(stored.into_iter().map(|t| (t.id, objective(&t.point))));
+    }
+    let ids = Arc::new(ids);
+    let next = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let start = Instant::now();
+    let workers: Vec<_> = (0..args.clients)
+        .map(|_| {
+            let (client, ids, next) = (client.clone(), ids.clone(), next.clone());
+            let url = format!("{base}/v1/studies/{}/trials", study.id);
+            tokio::spawn(async move {
+                let mut latencies = Vec::new();
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(&(trial, value)) = ids.get(i) else {
+                        return anyhow::Ok(latencies);
+                    };
+                    let body = wire::TellRequest {
+                        outcome: wire::Outcome::Quality { value },
+                    };
+                    let sent = Instant::now();
+                    let response = client
+                        .post(format!("{url}/{trial}/tell"))
+                        .json(&body)
+                        .send()
+                        .await?;
+                    anyhow::ensure!(response.status().is_success(), "tell: {}", response.status());
+                    response.bytes().await?;
+                    latencies.push(sent.elapsed());
+                }
+            })
+        })
+        .collect();
+    let mut latencies = Vec::with_capacity(args.tells);
+    for worker in workers {
+        latencies.extend(worker.await??);
+    }
+    let elapsed = start.elapsed();
+    Ok((args.tells as f64 / elapsed.as_secs_f64(), latencies))
+}
+
+async fn bench_asks(
+    args: &HttpBenchArgs,
+    client: &reqwest::Client,
+    base: &str,
+) -> anyhow::Result<(Vec<Duration>, Vec<Duration>)> {
+    let study = create_study(client, base, &study_request("bench-ask", 3, 0)).await?;
+    for i in 0..args.observations {
+        let x = point(i, 3);
+        let request = wire::ImportRequest {
+            parameters: (0..3).map(|d| (format!("x{d}"), x[d])).collect(),
+            outcome: wire::Outcome::Quality {
+                value: objective(&x),
+            },
+        };
+        let response = client
+            .post(format!("{base}/v1/studies/{}/trials", study.id))
+            .json(&request)
+            .send()
+            .await?;
+        anyhow::ensure!(response.status().is_success(), "import: {}", response.text().await?);
+    }
+    let mut round_trips = Vec::with_capacity(args.asks);
+    let mut engine = Vec::with_capacity(args.asks);
+    for i in 0..=args.asks {
+        let sent = Instant::now();
+        let response = client
+            .post(format!("{base}/v1/studies/{}/ask", study.id))
+            .json(&wire::AskRequest::default())
+            .send()
+            .await?;
+        let engine_time = server_timing(&response);
+        anyhow::ensure!(response.status().is_success(), "ask: {}", response.text().await?);
+        let asked: wire::AskResponse = response.json().await?;
+        let round_trip = sent.elapsed();
+        if i > 0 {
+            round_trips.push(round_trip);
+            engine.push(engine_time.unwrap_or_default());
+        }
+        abandon(client, base, study.id, &asked).await?;
+    }
+    Ok((round_trips, engine))
+}
+
+/// The engine's time from a `Server-Timing: engine;dur=<ms>` header.
+fn server_timing(response: &reqwest::Response) -> Option<Duration> {
+    let value = response.headers().get("server-timing")?.to_str().ok()?;
+    let ms: f64 = value.split("dur=").nth(1)?.parse().ok()?;
+    Some(Duration::from_secs_f64(ms / 1e3))
+}
+
+async fn abandon(
+    client: &reqwest::Client,
+    base: &str,
+    study: Id,
+    asked: &wire::AskResponse,
+) -> anyhow::Result<()> {
+    for trial in &asked.trials {
+        let response = client
+            .post(format!("{base}/v1/studies/{study}/trials/{}/tell", trial.id))
+            .json(&wire::TellRequest {
+                outcome: wire::Outcome::Abandoned,
+            })
+            .send()
+            .await?;
+        anyhow::ensure!(response.status().is_success(), "abandon: {}", response.status());
+    }
+    Ok(())
+}
+
+fn print_table(r: &HttpBenchReport) {
+    println!("ubo bench http (loopback, durability {})", r.durability);
+    println!("{:<44} {:>10} {:>10} {:>10}", "measure", "median", "p95", "mean");
+    let row = |name: &str, s: &Summary| {
+        println!(
+            "{:<44} {:>8.3}ms {:>8.3}ms {:>8.3}ms",
+            name, s.median_ms, s.p95_ms, s.mean_ms
+        );
+    };
+    row(&format!("tell latency ({} clients)", r.clients), &r.tell_latency);
+    row(&format!("ask round trip (n = {})", r.observations), &r.ask_round_trip);
+    row("  of which engine (Server-Timing)", &r.ask_engine);
+    row("  added by HTTP + storage", &r.ask_added);
+    println!(
+        "tell throughput: {:.0} tells/s ({} tells, {} clients)",
+        r.tells_per_second, r.tells, r.clients
+    );
+}

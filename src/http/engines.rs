@@ -1,0 +1,100 @@
+//! The in-memory engines, one per study, each behind its own async mutex: the engine calls of
+//! one study run one at a time (so asks are serialised), other studies proceed in parallel.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use crate::storage::StudyRecord;
+use crate::study::Engine;
+use crate::study::engine::ChainState;
+use crate::wire::Id;
+
+use super::error::ApiError;
+
+/// The engine of one study; built from the database (settings and saved chain) on first use,
+/// and dropped again if an engine call panics, so that the next call starts from stored state.
+#[derive(Default)]
+pub struct EngineSlot {
+    engine: Option<Engine>,
+}
+
+/// The result of one engine call.
+pub struct EngineRun<R> {
+    pub value: R,
+    /// The chain state after the call, when the call refitted the model: to be persisted.
+    pub refit: Option<ChainState>,
+    pub elapsed: Duration,
+}
+
+impl EngineSlot {
+    /// Drops the engine, so that the next call rebuilds it from the database.
+    pub fn reset(&mut self) {
+        self.engine = None;
+    }
+
+    /// Runs `call` on the study's engine on the blocking thread pool.
+    pub async fn run<R: Send + 'static>(
+        &mut self,
+        study: &StudyRecord,
+        call: impl FnOnce(&mut Engine) -> R + Send + 'static,
+    ) -> Result<EngineRun<R>, ApiError> {
+        let mut engine = match self.engine.take() {
+            Some(engine) => engine,
+            None => Engine::restore(study.space.dims(), study.settings.clone(), study.chain.clone())
+                .map_err(|e| ApiError::Engine(format!("stored settings are invalid: {e}")))?,
+        };
+        let before = engine.chain_state().cloned();
+        let (engine, value, elapsed) = tokio::task::spawn_blocking(move || {
+            let start = Instant::now();
+            let value = call(&mut engine);
+            (engine, value, start.elapsed())
+        })
+        .await
+        .map_err(|e| {
+            tracing::error!(study = study.id, error = %e, "engine call failed");
+            ApiError::Engine(panic_message(e))
+        })?;
+        let after = engine.chain_state().cloned();
+        self.engine = Some(engine);
+        Ok(EngineRun {
+            value,
+            refit: if after != before { after } else { None },
+            elapsed,
+        })
+    }
+}
+
+fn panic_message(error: tokio::task::JoinError) -> String {
+    match error.try_into_panic() {
+        Ok(payload) => payload
+            .downcast_ref::<&str>()
+            .map(|s| (*s).to_owned())
+            .or_else(|| payload.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "panic".to_owned()),
+        Err(e) => e.to_string(),
+    }
+}
+
+/// The engine slots of all studies used since the server started.
+#[derive(Default)]
+pub struct EngineCache {
+    slots: Mutex<HashMap<Id, Arc<tokio::sync::Mutex<EngineSlot>>>>,
+}
+
+impl EngineCache {
+    /// The slot of `study`, created empty on first use.
+    pub fn slot(&self, study: Id) -> Arc<tokio::sync::Mutex<EngineSlot>> {
+        self.slots
+            .lock()
+            .expect("engine cache lock")
+            .entry(study)
+            .or_default()
+            .clone()
+    }
+
+    /// Drops the engine of a deleted study.
+    pub fn forget(&self, study: Id) {
+        self.slots.lock().expect("engine cache lock").remove(&study);
+    }
+}

@@ -1,0 +1,222 @@
+//! Every error the API answers with, and its RFC 9457 problem body.
+
+use axum::body::Body;
+use axum::extract::Request;
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::middleware::Next;
+use axum::response::{IntoResponse, Response};
+
+use crate::storage::StorageError;
+use crate::wire::{FieldError, Id, PROBLEM_CONTENT_TYPE, Problem};
+
+/// Why a request failed. Each variant is one problem type (`/problems/<slug>`).
+#[derive(Debug, thiserror::Error)]
+pub enum ApiError {
+    #[error("{0}")]
+    MalformedJson(String),
+    #[error("{0}")]
+    UnsupportedMediaType(String),
+    #[error("the request body is larger than the limit of {limit} bytes")]
+    PayloadTooLarge { limit: usize },
+    #[error("{0}")]
+    BadRequest(String),
+    /// The request is well-formed JSON but its values are unusable; `errors` point at them.
+    #[error("{detail}")]
+    Invalid {
+        detail: String,
+        errors: Vec<FieldError>,
+    },
+    #[error("study {0} does not exist")]
+    StudyNotFound(Id),
+    #[error("study {study_id} has no trial {trial_id}")]
+    TrialNotFound { study_id: Id, trial_id: Id },
+    #[error("no route {method} {path}")]
+    RouteNotFound { method: String, path: String },
+    #[error("{detail}")]
+    MethodNotAllowed { detail: String },
+    #[error("trial {trial_id} was already told a different outcome: {stored}")]
+    OutcomeConflict { trial_id: Id, stored: String },
+    #[error("{detail}")]
+    BudgetExhausted { detail: String },
+    #[error("study {0} has no completed trial yet; the model needs at least one")]
+    NoObservations(Id),
+    #[error("internal storage error")]
+    Storage(#[from] StorageError),
+    #[error("the optimisation engine failed: {0}")]
+    Engine(String),
+}
+
+impl ApiError {
+    /// A 422 pointing at one field of the request.
+    pub fn invalid(pointer: impl Into<String>, detail: impl Into<String>) -> Self {
+        let detail = detail.into();
+        ApiError::Invalid {
+            errors: vec![FieldError {
+                pointer: pointer.into(),
+                detail: detail.clone(),
+            }],
+            detail,
+        }
+    }
+
+    fn status(&self) -> StatusCode {
+        match self {
+            ApiError::MalformedJson(_) | ApiError::BadRequest(_) => StatusCode::BAD_REQUEST,
+            ApiError::UnsupportedMediaType(_) => StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            ApiError::PayloadTooLarge { .. } => StatusCode::PAYLOAD_TOO_LARGE,
+            ApiError::Invalid { .. } => StatusCode::UNPROCESSABLE_ENTITY,
+            ApiError::StudyNotFound(_)
+            | ApiError::TrialNotFound { .. }
+            | ApiError::RouteNotFound { .. } => StatusCode::NOT_FOUND,
+            ApiError::MethodNotAllowed { .. } => StatusCode::METHOD_NOT_ALLOWED,
+            ApiError::OutcomeConflict { .. }
+            | ApiError::BudgetExhausted { .. }
+            | ApiError::NoObservations(_) => StatusCode::CONFLICT,
+            ApiError::Storage(_) | ApiError::Engine(_) => StatusCode::INTERNAL_SERVER_ERROR,
+        }
+    }
+
+    /// The problem type's slug and title.
+    fn kind(&self) -> (&'static str, &'static str) {
+        match self {
+            ApiError::MalformedJson(_) => ("malformed-json", "Malformed JSON"),
+            ApiError::UnsupportedMediaType(_) => {
+                ("unsupported-media-type", "Unsupported media type")
+            }
+            ApiError::PayloadTooLarge { .. } => ("payload-too-large", "Request body too large"),
+            ApiError::BadRequest(_) => ("bad-request", "Bad request"),
+            ApiError::Invalid { .. } => ("invalid-request", "Invalid request"),
+            ApiError::StudyNotFound(_) => ("study-not-found", "Study not found"),
+            ApiError::TrialNotFound { .. } => ("trial-not-found", "Trial not found"),
+            ApiError::RouteNotFound { .. } => ("route-not-found", "No such route"),
+            ApiError::MethodNotAllowed { .. } => ("method-not-allowed", "Method not allowed"),
+            ApiError::OutcomeConflict { .. } => ("outcome-conflict", "Trial already told"),
+            ApiError::BudgetExhausted { .. } => ("budget-exhausted", "Study budget exhausted"),
+            ApiError::NoObservations(_) => ("no-observations", "No observations yet"),
+            ApiError::Storage(_) => ("storage-error", "Storage error"),
+            ApiError::Engine(_) => ("engine-error", "Engine error"),
+        }
+    }
+
+    /// The problem body of this error.
+    pub fn problem(&self) -> Problem {
+        let (slug, title) = self.kind();
+        Problem {
+            kind: format!("/problems/{slug}"),
+            title: title.to_owned(),
+            status: self.status().as_u16(),
+            detail: self.to_string(),
+            instance: None,
+            errors: match self {
+                ApiError::Invalid { errors, .. } => errors.clone(),
+                _ => Vec::new(),
+            },
+        }
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        if let ApiError::Storage(e) = &self {
+            tracing::error!(error = %e, "storage failure");
+        }
+        problem_response(self.status(), &self.problem())
+    }
+}
+
+fn problem_response(status: StatusCode, problem: &Problem) -> Response {
+    let body = serde_json::to_vec(problem).expect("a problem serialises");
+    let mut response = (status, body).into_response();
+    response.headers_mut().insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static(PROBLEM_CONTENT_TYPE),
+    );
+    response
+}
+
+/// Unknown routes.
+pub async fn route_not_found(request: Request) -> ApiError {
+    ApiError::RouteNotFound {
+        method: request.method().to_string(),
+        path: request.uri().path().to_owned(),
+    }
+}
+
+/// Middleware: turns every error response that is not yet a problem body (the router's 405, the
+/// body-limit layer's 413, any stray framework rejection) into one, and names the request path
+/// as the problem's `instance`.
+pub async fn problem_bodies(request: Request, next: Next) -> Response {
+    let method = request.method().clone();
+    let path = request.uri().path().to_owned();
+    let response = next.run(request).await;
+    let status = response.status();
+    if !(status.is_client_error() || status.is_server_error()) {
+        return response;
+    }
+    let (mut parts, body) = response.into_parts();
+    let bytes = axum::body::to_bytes(body, 64 * 1024)
+        .await
+        .unwrap_or_default();
+    let is_problem = parts
+        .headers
+        .get(header::CONTENT_TYPE)
+        .is_some_and(|v| v.as_bytes() == PROBLEM_CONTENT_TYPE.as_bytes());
+    let mut problem = match serde_json::from_slice::<Problem>(&bytes) {
+        Ok(problem) if is_problem => problem,
+        _ => framework_problem(status, &method, &path, &parts.headers, &bytes),
+    };
+    problem.instance = Some(path);
+    let body = serde_json::to_vec(&problem).expect("a problem serialises");
+    parts.headers.insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static(PROBLEM_CONTENT_TYPE),
+    );
+    parts.headers.remove(header::CONTENT_LENGTH);
+    Response::from_parts(parts, Body::from(body))
+}
+
+/// The problem for an error response made by the framework rather than a handler.
+fn framework_problem(
+    status: StatusCode,
+    method: &axum::http::Method,
+    path: &str,
+    headers: &axum::http::HeaderMap,
+    body: &[u8],
+) -> Problem {
+    let error = match status {
+        StatusCode::METHOD_NOT_ALLOWED => {
+            let allowed = headers
+                .get(header::ALLOW)
+                .and_then(|v| v.to_str().ok())
+                .unwrap_or("");
+            ApiError::MethodNotAllowed {
+                detail: format!("{method} is not allowed on {path}; allowed: {allowed}"),
+            }
+        }
+        StatusCode::PAYLOAD_TOO_LARGE => ApiError::PayloadTooLarge {
+            limit: super::BODY_LIMIT,
+        },
+        _ => {
+            let text = String::from_utf8_lossy(body);
+            let detail = if text.trim().is_empty() {
+                status
+                    .canonical_reason()
+                    .unwrap_or("request failed")
+                    .to_owned()
+            } else {
+                text.into_owned()
+            };
+            return Problem {
+                kind: "about:blank".to_owned(),
+                title: status.canonical_reason().unwrap_or("Error").to_owned(),
+                status: status.as_u16(),
+                detail,
+                instance: None,
+                errors: Vec::new(),
+            };
+        }
+    };
+    let mut problem = error.problem();
+    problem.status = status.as_u16();
+    problem
+}

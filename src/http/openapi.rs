@@ -1,0 +1,112 @@
+//! The OpenAPI 3 document of the API, generated from the handlers and wire types (utoipa).
+//! `openapi/openapi.json` holds the committed copy; `tests/openapi.rs` keeps them equal.
+
+use utoipa::openapi::path::Operation;
+use utoipa::openapi::{ContentBuilder, OpenApi as Document, Ref, ResponseBuilder};
+use utoipa::{Modify, OpenApi};
+
+use crate::wire;
+
+#[derive(OpenApi)]
+#[openapi(
+    info(
+        title = "ubo",
+        description = "Ask/tell optimisation with unscented Bayesian optimisation. Every error \
+                       is an RFC 9457 problem body (application/problem+json).",
+        license(name = "MIT OR Apache-2.0")
+    ),
+    paths(
+        super::ops::healthz,
+        super::ops::metrics,
+        super::ops::openapi,
+        super::studies::create,
+        super::studies::list,
+        super::studies::get,
+        super::studies::progress,
+        super::studies::delete,
+        super::trials::ask,
+        super::trials::tell,
+        super::trials::import,
+        super::trials::list,
+        super::trials::get,
+        super::model::best,
+        super::model::predict,
+    ),
+    components(schemas(wire::Problem, wire::FieldError)),
+    modifiers(&ProblemResponses),
+    tags(
+        (name = "studies", description = "Studies: a search space and settings"),
+        (name = "trials", description = "Ask for points, tell their outcomes"),
+        (name = "model", description = "Incumbents and predictions of the model"),
+        (name = "operations", description = "Health, metrics and this document"),
+    )
+)]
+struct ApiDoc;
+
+/// The API's OpenAPI document.
+pub fn document() -> Document {
+    ApiDoc::openapi()
+}
+
+/// The document as the server serves it and the repository keeps it: pretty JSON, one final
+/// newline.
+pub fn document_json() -> String {
+    let mut text = serde_json::to_string_pretty(&document()).expect("the document serialises");
+    text.push('\n');
+    text
+}
+
+/// Adds the problem responses every operation can give: 400, 413, 415 and 422 where there is a
+/// request body or query, 404 where there is a path parameter, 405 and 500 everywhere.
+struct ProblemResponses;
+
+impl Modify for ProblemResponses {
+    fn modify(&self, openapi: &mut Document) {
+        for (path, item) in openapi.paths.paths.iter_mut() {
+            let has_path_params = path.contains('{');
+            let operations = [&mut item.get, &mut item.post, &mut item.delete, &mut item.put];
+            for operation in operations.into_iter().flatten() {
+                add_problems(operation, has_path_params);
+            }
+        }
+    }
+}
+
+fn add_problems(operation: &mut Operation, has_path_params: bool) {
+    let takes_input = operation.request_body.is_some()
+        || operation
+            .parameters
+            .as_ref()
+            .is_some_and(|p| p.len() > usize::from(has_path_params));
+    let mut statuses = vec![("405", "Method not allowed on this path")];
+    if takes_input || has_path_params {
+        statuses.push(("400", "Malformed request: JSON syntax, path or query parameters"));
+    }
+    if operation.request_body.is_some() {
+        statuses.push(("413", "Request body too large"));
+        statuses.push(("415", "Content-Type is not application/json"));
+    }
+    if takes_input {
+        statuses.push(("422", "Invalid values; `errors` points at each"));
+    }
+    if has_path_params {
+        statuses.push(("404", "No such study or trial"));
+    }
+    statuses.push(("500", "Storage or engine failure"));
+    for (status, description) in statuses {
+        let response = ResponseBuilder::new()
+            .description(description)
+            .content(
+                wire::PROBLEM_CONTENT_TYPE,
+                ContentBuilder::new()
+                    .schema(Some(Ref::from_schema_name("Problem")))
+                    .build(),
+            )
+            .build();
+        operation
+            .responses
+            .responses
+            .entry(status.to_owned())
+            .or_insert(response.into());
+    }
+}

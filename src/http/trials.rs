@@ -1,0 +1,159 @@
+//! Handlers of `/v1/studies/{study_id}/...` trials: ask, tell, import, list, get.
+
+use std::time::Instant;
+
+use axum::extract::State;
+use axum::http::{HeaderMap, HeaderValue, StatusCode};
+use axum::response::IntoResponse;
+
+use crate::storage::{StudyRecord, TellResult};
+use crate::wire::{
+    self, AskRequest, AskResponse, Id, ImportRequest, Page, TellRequest, Trial, TrialQuery,
+};
+
+use super::error::ApiError;
+use super::extract::{Json, Path, Query};
+use super::{AppState, convert, paging, service};
+
+/// Ask for new trials.
+///
+/// Initial-design points come first, then maximisers of the acquisition function with every
+/// pending trial in the model. With a `client_id`, a client that still holds unfinished trials
+/// gets those back instead (`resumed: true`), so retrying an ask is safe. The `Server-Timing`
+/// header reports the engine's share of the time (`engine;dur=<ms>`).
+#[utoipa::path(
+    post, path = "/v1/studies/{study_id}/ask", tag = "trials",
+    params(("study_id" = i64, Path, description = "Study id")),
+    request_body = AskRequest,
+    responses(
+        (status = 200, description = "The trials to evaluate, all pending", body = AskResponse),
+        (status = 409, description = "The budget does not allow that many trials",
+         body = wire::Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn ask(
+    State(state): State<AppState>,
+    Path(study_id): Path<Id>,
+    Json(request): Json<AskRequest>,
+) -> Result<impl IntoResponse, ApiError> {
+    let start = Instant::now();
+    let asked = service::ask(&state, study_id, request).await?;
+    let mut headers = HeaderMap::new();
+    if let Some(engine) = asked.engine_time {
+        state.metrics.engine.observe(engine);
+        let timing = format!("engine;dur={:.3}", engine.as_secs_f64() * 1e3);
+        if let Ok(value) = HeaderValue::from_str(&timing) {
+            headers.insert("server-timing", value);
+        }
+    }
+    state.metrics.ask.observe(start.elapsed());
+    Ok((headers, axum::Json(asked.response)))
+}
+
+async fn load_study(state: &AppState, study_id: Id) -> Result<StudyRecord, ApiError> {
+    state
+        .db
+        .study(study_id)
+        .await?
+        .ok_or(ApiError::StudyNotFound(study_id))
+}
+
+/// Tell the outcome of a trial.
+///
+/// Telling the outcome a trial already has answers 200 with the trial unchanged; a different
+/// outcome answers 409.
+#[utoipa::path(
+    post, path = "/v1/studies/{study_id}/trials/{trial_id}/tell", tag = "trials",
+    params(("study_id" = i64, Path, description = "Study id"),
+           ("trial_id" = i64, Path, description = "Trial id")),
+    request_body = TellRequest,
+    responses(
+        (status = 200, description = "The finished trial", body = Trial),
+        (status = 409, description = "The trial was told a different outcome before",
+         body = wire::Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn tell(
+    State(state): State<AppState>,
+    Path((study_id, trial_id)): Path<(Id, Id)>,
+    Json(request): Json<TellRequest>,
+) -> Result<axum::Json<Trial>, ApiError> {
+    let outcome = convert::outcome(request.outcome, "/outcome")?;
+    let study = load_study(&state, study_id).await?;
+    let trial = match state.db.tell(study_id, trial_id, &outcome).await? {
+        TellResult::Told(trial) => trial,
+        TellResult::AlreadyFinished(trial) if trial.outcome.as_ref() == Some(&outcome) => trial,
+        TellResult::AlreadyFinished(trial) => {
+            let stored = trial
+                .outcome
+                .as_ref()
+                .map(|o| serde_json::to_string(&convert::outcome_to_wire(o)).unwrap_or_default())
+                .unwrap_or_default();
+            return Err(ApiError::OutcomeConflict { trial_id, stored });
+        }
+        TellResult::NotFound => return Err(ApiError::TrialNotFound { study_id, trial_id }),
+    };
+    Ok(axum::Json(convert::trial(&trial, &study)))
+}
+
+/// Tell without ask: add a finished trial at given parameters, for example an earlier
+/// evaluation. It enters the model like any other; it does not count as asked.
+#[utoipa::path(
+    post, path = "/v1/studies/{study_id}/trials", tag = "trials",
+    params(("study_id" = i64, Path, description = "Study id")),
+    request_body = ImportRequest,
+    responses((status = 201, description = "The imported trial", body = Trial))
+)]
+pub async fn import(
+    State(state): State<AppState>,
+    Path(study_id): Path<Id>,
+    Json(request): Json<ImportRequest>,
+) -> Result<(StatusCode, axum::Json<Trial>), ApiError> {
+    let study = load_study(&state, study_id).await?;
+    let point = convert::unit_point(&study.space, &request.parameters, "/parameters")?;
+    let outcome = convert::outcome(request.outcome, "/outcome")?;
+    let trial = state.db.import(study_id, &point, &outcome).await?;
+    Ok((StatusCode::CREATED, axum::Json(convert::trial(&trial, &study))))
+}
+
+/// List a study's trials in trial order, optionally only those in one state.
+#[utoipa::path(
+    get, path = "/v1/studies/{study_id}/trials", tag = "trials",
+    params(("study_id" = i64, Path, description = "Study id"), TrialQuery),
+    responses((status = 200, description = "One page of trials", body = Page<Trial>))
+)]
+pub async fn list(
+    State(state): State<AppState>,
+    Path(study_id): Path<Id>,
+    Query(query): Query<TrialQuery>,
+) -> Result<axum::Json<Page<Trial>>, ApiError> {
+    let (limit, offset) = paging::resolve(query.limit, query.offset)?;
+    let study = load_study(&state, study_id).await?;
+    let (trials, total) = state.db.trials(study_id, query.state, limit, offset).await?;
+    Ok(axum::Json(Page {
+        items: trials.iter().map(|t| convert::trial(t, &study)).collect(),
+        total,
+        offset,
+        limit,
+    }))
+}
+
+/// Get a trial.
+#[utoipa::path(
+    get, path = "/v1/studies/{study_id}/trials/{trial_id}", tag = "trials",
+    params(("study_id" = i64, Path, description = "Study id"),
+           ("trial_id" = i64, Path, description = "Trial id")),
+    responses((status = 200, description = "The trial", body = Trial))
+)]
+pub async fn get(
+    State(state): State<AppState>,
+    Path((study_id, trial_id)): Path<(Id, Id)>,
+) -> Result<axum::Json<Trial>, ApiError> {
+    let study = load_study(&state, study_id).await?;
+    let trial = state
+        .db
+        .trial(study_id, trial_id)
+        .await?
+        .ok_or(ApiError::TrialNotFound { study_id, trial_id })?;
+    Ok(axum::Json(convert::trial(&trial, &study)))
+}

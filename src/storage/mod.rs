@@ -1,0 +1,108 @@
+//! SQLite persistence of studies and trials (sqlx).
+//!
+//! One database file in WAL mode. Writes go through a pool of a single connection, so write
+//! transactions of this process queue in order instead of failing with "database is locked";
+//! reads use a separate pool and see every committed write. Migrations in `migrations/` are
+//! embedded in the binary and applied by [`Db::open`].
+
+mod points;
+mod studies;
+mod trials;
+
+use std::path::Path;
+use std::str::FromStr;
+use std::time::Duration;
+
+use sqlx::SqlitePool;
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+
+pub use studies::{NewStudy, StudyRecord};
+pub use studies::TrialCounts;
+pub use trials::{AskedTrial, ModelData, TellResult, TrialRecord, state_of};
+
+/// How hard a commit works to survive crashes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Durability {
+    /// `synchronous = NORMAL`: a commit survives the process being killed (SIGKILL, panic, OOM);
+    /// the last commits before a power loss or kernel crash may roll back.
+    #[default]
+    Process,
+    /// `synchronous = FULL`: every commit is fsynced; it also survives a power loss.
+    Power,
+}
+
+/// Why storage failed.
+#[derive(Debug, thiserror::Error)]
+pub enum StorageError {
+    #[error("database error: {0}")]
+    Sqlx(#[from] sqlx::Error),
+    #[error("database migration failed: {0}")]
+    Migrate(#[from] sqlx::migrate::MigrateError),
+    #[error("stored data is unreadable: {0}")]
+    Corrupt(String),
+}
+
+pub type Result<T> = std::result::Result<T, StorageError>;
+
+/// The database: a read pool and a single-connection write pool on one SQLite file.
+#[derive(Clone, Debug)]
+pub struct Db {
+    read: SqlitePool,
+    write: SqlitePool,
+}
+
+impl Db {
+    /// Opens (creating if missing) the database at `path` and applies the migrations.
+    pub async fn open(path: &Path, durability: Durability) -> Result<Self> {
+        let synchronous = match durability {
+            Durability::Process => SqliteSynchronous::Normal,
+            Durability::Power => SqliteSynchronous::Full,
+        };
+        let options = SqliteConnectOptions::from_str("sqlite:")?
+            .filename(path)
+            .create_if_missing(true)
+            .journal_mode(SqliteJournalMode::Wal)
+            .synchronous(synchronous)
+            .foreign_keys(true)
+            .busy_timeout(Duration::from_secs(10));
+        let write = SqlitePoolOptions::new()
+            .max_connections(1)
+            .connect_with(options.clone())
+            .await?;
+        sqlx::migrate!("./migrations").run(&write).await?;
+        let read = SqlitePoolOptions::new()
+            .max_connections(4)
+            .connect_with(options.read_only(true))
+            .await?;
+        Ok(Self { read, write })
+    }
+
+    /// Closes both pools, checkpointing the write-ahead log.
+    pub async fn close(&self) {
+        self.read.close().await;
+        self.write.close().await;
+    }
+}
+
+/// Converts an integer column that the schema keeps non-negative.
+fn unsigned(value: i64, column: &str) -> Result<u64> {
+    u64::try_from(value).map_err(|_| StorageError::Corrupt(format!("{column} = {value}")))
+}
+
+/// Parses a JSON column.
+fn from_json<T: serde::de::DeserializeOwned>(text: &str, column: &str) -> Result<T> {
+    serde_json::from_str(text).map_err(|e| StorageError::Corrupt(format!("{column}: {e}")))
+}
+
+/// Renders a JSON column.
+fn to_json<T: serde::Serialize>(value: &T) -> String {
+    serde_json::to_string(value).expect("serialising plain data cannot fail")
+}
+
+impl Db {
+    /// Checks that the database answers.
+    pub async fn ping(&self) -> Result<()> {
+        sqlx::query("SELECT 1").execute(&self.read).await?;
+        Ok(())
+    }
+}

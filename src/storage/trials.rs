@@ -1,0 +1,364 @@
+//! Trials: created by ask or import, finished by tell, read back as model data.
+
+use crate::study::engine::{ChainState, Observation};
+use crate::study::{CollisionPenalty, Outcome};
+use crate::wire::{Id, TrialOrigin, TrialState};
+
+use super::{Db, Result, StorageError, points, to_json, unsigned};
+
+/// A stored trial. `point` is in the unit cube.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrialRecord {
+    pub id: Id,
+    pub study_id: Id,
+    pub state: TrialState,
+    pub origin: TrialOrigin,
+    pub design_index: Option<u32>,
+    pub client_id: Option<String>,
+    pub point: Vec<f64>,
+    pub outcome: Option<Outcome>,
+    pub created_at: String,
+    pub finished_at: Option<String>,
+}
+
+/// A trial handed out by ask.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AskedTrial {
+    pub origin: TrialOrigin,
+    pub design_index: Option<u32>,
+    pub point: Vec<f64>,
+}
+
+/// What the engine needs of a study's trials: completed trials in trial order with their model
+/// targets, and the points of pending trials.
+#[derive(Debug, Clone, Default)]
+pub struct ModelData {
+    pub observations: Vec<Observation>,
+    /// The trial of each observation.
+    pub observed_trials: Vec<Id>,
+    pub pending: Vec<Vec<f64>>,
+}
+
+/// The result of telling a trial.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TellResult {
+    /// The trial was pending and now has this outcome.
+    Told(TrialRecord),
+    /// The trial had been told before; it is returned unchanged.
+    AlreadyFinished(TrialRecord),
+    /// The study has no such trial.
+    NotFound,
+}
+
+/// `SELECT <trial columns> FROM trials` followed by the given clauses.
+macro_rules! select_trials {
+    ($($tail:literal),*) => {
+        concat!(
+            "SELECT id, study_id, state, origin, design_index, client_id, point, \
+             outcome, quality, contacts, reason, created_at, finished_at FROM trials ",
+            $($tail),*
+        )
+    };
+}
+
+/// `RETURNING <trial columns>`, to close an INSERT or UPDATE.
+macro_rules! returning_trial {
+    () => {
+        " RETURNING id, study_id, state, origin, design_index, client_id, point, \
+         outcome, quality, contacts, reason, created_at, finished_at"
+    };
+}
+
+#[derive(sqlx::FromRow)]
+struct TrialRow {
+    id: i64,
+    study_id: i64,
+    state: String,
+    origin: String,
+    design_index: Option<i64>,
+    client_id: Option<String>,
+    point: Vec<u8>,
+    outcome: Option<String>,
+    quality: Option<f64>,
+    contacts: Option<i64>,
+    reason: Option<String>,
+    created_at: String,
+    finished_at: Option<String>,
+}
+
+/// An outcome as the columns (outcome, quality, contacts, reason).
+struct OutcomeColumns<'a> {
+    kind: &'static str,
+    quality: Option<f64>,
+    contacts: Option<i64>,
+    reason: Option<&'a str>,
+}
+
+impl<'a> OutcomeColumns<'a> {
+    fn of(outcome: &'a Outcome) -> Self {
+        let none = |kind| Self {
+            kind,
+            quality: None,
+            contacts: None,
+            reason: None,
+        };
+        match outcome {
+            Outcome::Quality { value } => Self {
+                quality: Some(*value),
+                ..none("quality")
+            },
+            Outcome::Collision { contacts } => Self {
+                contacts: Some(i64::from(*contacts)),
+                ..none("collision")
+            },
+            Outcome::Failed { reason } => Self {
+                reason: Some(reason),
+                ..none("failed")
+            },
+            Outcome::Abandoned => none("abandoned"),
+        }
+    }
+}
+
+/// The state a trial with this outcome is in.
+pub fn state_of(outcome: &Outcome) -> TrialState {
+    match outcome {
+        Outcome::Quality { .. } | Outcome::Collision { .. } => TrialState::Completed,
+        Outcome::Failed { .. } => TrialState::Failed,
+        Outcome::Abandoned => TrialState::Abandoned,
+    }
+}
+
+fn corrupt(what: impl std::fmt::Display) -> StorageError {
+    StorageError::Corrupt(what.to_string())
+}
+
+impl TrialRow {
+    fn outcome(&self) -> Result<Option<Outcome>> {
+        let Some(kind) = self.outcome.as_deref() else {
+            return Ok(None);
+        };
+        let missing = |column| corrupt(format!("trial {}: {kind} without {column}", self.id));
+        let outcome = match kind {
+            "quality" => Outcome::Quality {
+                value: self.quality.ok_or_else(|| missing("quality"))?,
+            },
+            "collision" => {
+                let contacts = self.contacts.ok_or_else(|| missing("contacts"))?;
+                Outcome::Collision {
+                    contacts: u32::try_from(contacts).map_err(|_| missing("valid contacts"))?,
+                }
+            }
+            "failed" => Outcome::Failed {
+                reason: self.reason.clone().unwrap_or_default(),
+            },
+            "abandoned" => Outcome::Abandoned,
+            other => return Err(corrupt(format!("trial {}: outcome {other}", self.id))),
+        };
+        Ok(Some(outcome))
+    }
+
+    fn into_record(self) -> Result<TrialRecord> {
+        let outcome = self.outcome()?;
+        Ok(TrialRecord {
+            id: self.id,
+            study_id: self.study_id,
+            state: TrialState::parse(&self.state)
+                .ok_or_else(|| corrupt(format!("trial state {}", self.state)))?,
+            origin: TrialOrigin::parse(&self.origin)
+                .ok_or_else(|| corrupt(format!("trial origin {}", self.origin)))?,
+            design_index: self
+                .design_index
+                .map(|i| unsigned(i, "design_index").map(|i| i as u32))
+                .transpose()?,
+            client_id: self.client_id,
+            point: points::decode(&self.point)?,
+            outcome,
+            created_at: self.created_at,
+            finished_at: self.finished_at,
+        })
+    }
+}
+
+fn records(rows: Vec<TrialRow>) -> Result<Vec<TrialRecord>> {
+    rows.into_iter().map(TrialRow::into_record).collect()
+}
+
+impl Db {
+    /// Stores the trials handed out by one ask, and the chain state of the fit that chose them,
+    /// in one transaction.
+    pub async fn insert_asked(
+        &self,
+        study_id: Id,
+        client_id: Option<&str>,
+        trials: &[AskedTrial],
+        chain: Option<&ChainState>,
+    ) -> Result<Vec<TrialRecord>> {
+        let mut tx = self.write.begin().await?;
+        let mut rows = Vec::with_capacity(trials.len());
+        for trial in trials {
+            let row = sqlx::query_as::<_, TrialRow>(concat!(
+                "INSERT INTO trials (study_id, state, origin, design_index, client_id, point)
+                 VALUES (?, 'pending', ?, ?, ?, ?)",
+                returning_trial!()
+            ))
+            .bind(study_id)
+            .bind(trial.origin.as_str())
+            .bind(trial.design_index.map(i64::from))
+            .bind(client_id)
+            .bind(points::encode(&trial.point))
+            .fetch_one(&mut *tx)
+            .await?;
+            rows.push(row);
+        }
+        if let Some(chain) = chain {
+            sqlx::query("UPDATE studies SET chain = ? WHERE id = ?")
+                .bind(to_json(chain))
+                .bind(study_id)
+                .execute(&mut *tx)
+                .await?;
+        }
+        tx.commit().await?;
+        records(rows)
+    }
+
+    /// Stores a trial told without ask. `point` is in the unit cube.
+    pub async fn import(&self, study_id: Id, point: &[f64], outcome: &Outcome) -> Result<TrialRecord> {
+        let columns = OutcomeColumns::of(outcome);
+        let row = sqlx::query_as::<_, TrialRow>(concat!(
+            "INSERT INTO trials (study_id, state, origin, point, outcome, quality, contacts, reason,
+                                 finished_at)
+             VALUES (?, ?, 'imported', ?, ?, ?, ?, ?, strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))",
+            returning_trial!()
+        ))
+        .bind(study_id)
+        .bind(state_of(outcome).as_str())
+        .bind(points::encode(point))
+        .bind(columns.kind)
+        .bind(columns.quality)
+        .bind(columns.contacts)
+        .bind(columns.reason)
+        .fetch_one(&self.write)
+        .await?;
+        row.into_record()
+    }
+
+    /// Finishes a pending trial with `outcome`; a finished trial is returned unchanged.
+    pub async fn tell(&self, study_id: Id, trial_id: Id, outcome: &Outcome) -> Result<TellResult> {
+        let columns = OutcomeColumns::of(outcome);
+        let told = sqlx::query_as::<_, TrialRow>(concat!(
+            "UPDATE trials SET state = ?, outcome = ?, quality = ?, contacts = ?, reason = ?,
+                 finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now')
+             WHERE id = ? AND study_id = ? AND state = 'pending'",
+            returning_trial!()
+        ))
+        .bind(state_of(outcome).as_str())
+        .bind(columns.kind)
+        .bind(columns.quality)
+        .bind(columns.contacts)
+        .bind(columns.reason)
+        .bind(trial_id)
+        .bind(study_id)
+        .fetch_optional(&self.write)
+        .await?;
+        if let Some(row) = told {
+            return Ok(TellResult::Told(row.into_record()?));
+        }
+        Ok(match self.trial(study_id, trial_id).await? {
+            Some(trial) => TellResult::AlreadyFinished(trial),
+            None => TellResult::NotFound,
+        })
+    }
+
+    /// The trial `trial_id` of study `study_id`, if it exists.
+    pub async fn trial(&self, study_id: Id, trial_id: Id) -> Result<Option<TrialRecord>> {
+        sqlx::query_as::<_, TrialRow>(select_trials!("WHERE id = ? AND study_id = ?"))
+            .bind(trial_id)
+            .bind(study_id)
+            .fetch_optional(&self.read)
+            .await?
+            .map(TrialRow::into_record)
+            .transpose()
+    }
+
+    /// One page of a study's trials in trial order, optionally only those in `state`, and the
+    /// number of all such trials.
+    pub async fn trials(
+        &self,
+        study_id: Id,
+        state: Option<TrialState>,
+        limit: u32,
+        offset: u64,
+    ) -> Result<(Vec<TrialRecord>, u64)> {
+        let state = state.map(TrialState::as_str);
+        let rows = sqlx::query_as::<_, TrialRow>(select_trials!(
+            "WHERE study_id = ? AND (? IS NULL OR state = ?) ORDER BY id LIMIT ? OFFSET ?"
+        ))
+        .bind(study_id)
+        .bind(state)
+        .bind(state)
+        .bind(i64::from(limit))
+        .bind(offset as i64)
+        .fetch_all(&self.read)
+        .await?;
+        let total: i64 = sqlx::query_scalar(
+            "SELECT COUNT(*) FROM trials WHERE study_id = ? AND (? IS NULL OR state = ?)",
+        )
+        .bind(study_id)
+        .bind(state)
+        .bind(state)
+        .fetch_one(&self.read)
+        .await?;
+        Ok((records(rows)?, unsigned(total, "count")?))
+    }
+
+    /// The pending trials of one client of a study, in trial order.
+    pub async fn client_pending(&self, study_id: Id, client_id: &str) -> Result<Vec<TrialRecord>> {
+        let rows = sqlx::query_as::<_, TrialRow>(select_trials!(
+            "WHERE study_id = ? AND client_id = ? AND state = 'pending' ORDER BY id"
+        ))
+        .bind(study_id)
+        .bind(client_id)
+        .fetch_all(&self.read)
+        .await?;
+        records(rows)
+    }
+
+    /// The completed trials as observations (in trial order, targets under `penalty`) and the
+    /// points of the pending trials, from one consistent read.
+    pub async fn model_data(&self, study_id: Id, penalty: &CollisionPenalty) -> Result<ModelData> {
+        let rows = sqlx::query_as::<_, TrialRow>(select_trials!(
+            "WHERE study_id = ? AND state IN ('pending', 'completed') ORDER BY id"
+        ))
+        .bind(study_id)
+        .fetch_all(&self.read)
+        .await?;
+        let mut data = ModelData::default();
+        for row in rows {
+            let trial = row.into_record()?;
+            match trial.outcome.as_ref().and_then(|o| o.target(penalty)) {
+                Some(y) => {
+                    data.observed_trials.push(trial.id);
+                    data.observations.push(Observation { x: trial.point, y });
+                }
+                None if trial.state == TrialState::Pending => data.pending.push(trial.point),
+                None => {}
+            }
+        }
+        Ok(data)
+    }
+
+    /// The number of trials in each state, over all studies.
+    pub async fn trials_by_state(&self) -> Result<Vec<(TrialState, u64)>> {
+        let rows: Vec<(String, i64)> =
+            sqlx::query_as("SELECT state, COUNT(*) FROM trials GROUP BY state")
+                .fetch_all(&self.read)
+                .await?;
+        rows.into_iter()
+            .map(|(state, n)| {
+                let state = TrialState::parse(&state).ok_or_else(|| corrupt(state))?;
+                Ok((state, unsigned(n, "count")?))
+            })
+            .collect()
+    }
+}

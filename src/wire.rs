@@ -1,0 +1,486 @@
+//! The public request and response types of the REST API under `/v1`.
+//!
+//! Self-contained: a client (the simulator, a test, another language via `openapi/openapi.json`)
+//! needs nothing else. Parameter values are in the user's units and keyed by parameter name;
+//! `unit` fields are the same point in the unit cube, in the study's parameter order.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+use utoipa::{IntoParams, ToSchema};
+
+/// Identifier of a study or a trial.
+pub type Id = i64;
+
+/// Parameter values by name, in the user's units.
+pub type Assignment = BTreeMap<String, f64>;
+
+/// The media type of every error body (RFC 9457).
+pub const PROBLEM_CONTENT_TYPE: &str = "application/problem+json";
+
+/// One named, bounded, continuous parameter.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ParameterSpec {
+    pub name: String,
+    pub low: f64,
+    pub high: f64,
+}
+
+/// Which acquisition function and incumbent a study uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Strategy {
+    /// Unscented expected improvement and the unscented incumbent.
+    #[default]
+    Ubo,
+    /// Plain expected improvement and the best observed value.
+    Bo,
+}
+
+/// Input noise sigma_x in unit-cube units: one value for every parameter, or one per parameter.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(untagged)]
+pub enum InputNoise {
+    Uniform(f64),
+    PerParameter(Vec<f64>),
+}
+
+/// The collision penalty: a collision with n contacts enters the model as -(1 - exp(-lambda n)),
+/// or as 0 when disabled.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CollisionPenalty {
+    #[serde(default = "default_true")]
+    pub enabled: bool,
+    #[serde(default = "default_lambda")]
+    pub lambda: f64,
+}
+
+impl Default for CollisionPenalty {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            lambda: default_lambda(),
+        }
+    }
+}
+
+fn default_true() -> bool {
+    true
+}
+
+fn default_lambda() -> f64 {
+    0.1
+}
+
+/// How the Gaussian process's kernel hyperparameters are chosen.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(tag = "mode", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Hyperparameters {
+    /// Marginalised by slice sampling over `particles` consecutive sweeps.
+    Mcmc {
+        #[serde(default = "default_particles")]
+        particles: u32,
+        #[serde(default = "default_burn_in")]
+        burn_in: u32,
+        #[serde(default = "default_sweeps")]
+        sweeps: u32,
+    },
+    /// The posterior mode.
+    Map,
+    /// Fixed length-scales (unit-cube units, one per parameter) and signal variance.
+    Fixed {
+        length_scales: Vec<f64>,
+        signal_variance: f64,
+    },
+}
+
+impl Default for Hyperparameters {
+    fn default() -> Self {
+        Hyperparameters::Mcmc {
+            particles: default_particles(),
+            burn_in: default_burn_in(),
+            sweeps: default_sweeps(),
+        }
+    }
+}
+
+fn default_particles() -> u32 {
+    10
+}
+
+fn default_burn_in() -> u32 {
+    100
+}
+
+fn default_sweeps() -> u32 {
+    10
+}
+
+/// A request to create a study. Everything but `name` and `parameters` has the paper's default.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct StudyCreate {
+    pub name: String,
+    /// 1 to 16 parameters; point coordinates follow this order.
+    pub parameters: Vec<ParameterSpec>,
+    #[serde(default)]
+    pub strategy: Strategy,
+    /// Default 0.03 for every parameter.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input_noise: Option<InputNoise>,
+    /// The unscented transform's k; default 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma_point_k: Option<f64>,
+    /// Latin hypercube points served before any model-based point; default 20.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub initial_design: Option<u32>,
+    /// The most trials ask may hand out (abandoned ones excepted); none for no limit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub budget: Option<u32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub collision_penalty: Option<CollisionPenalty>,
+    /// Standard deviation of the observation noise on the raw target scale; default 1e-4.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub observation_noise: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hyperparameters: Option<Hyperparameters>,
+    /// Seed of every random choice of the study; drawn at random when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+    /// Free-form JSON object kept with the study.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub metadata: Option<serde_json::Value>,
+}
+
+/// The resolved optimisation settings of a study.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct StudySettings {
+    pub strategy: Strategy,
+    /// sigma_x per parameter, in unit-cube units.
+    pub input_noise: Vec<f64>,
+    pub sigma_point_k: f64,
+    pub initial_design: u32,
+    pub observation_noise: f64,
+    pub collision_penalty: CollisionPenalty,
+    pub hyperparameters: Hyperparameters,
+    pub seed: u64,
+}
+
+/// How far a study has come.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+pub struct Progress {
+    pub pending: u64,
+    pub completed: u64,
+    pub failed: u64,
+    pub abandoned: u64,
+    /// All trials, imported ones included.
+    pub total: u64,
+    /// Trials created by ask (imported ones excluded).
+    pub asked: u64,
+    pub budget: Option<u64>,
+    /// Trials ask may still hand out; none without a budget.
+    pub budget_left: Option<u64>,
+}
+
+/// A study.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Study {
+    pub id: Id,
+    pub name: String,
+    pub parameters: Vec<ParameterSpec>,
+    pub settings: StudySettings,
+    #[schema(value_type = Object)]
+    pub metadata: serde_json::Value,
+    /// RFC 3339, UTC.
+    pub created_at: String,
+    pub progress: Progress,
+}
+
+/// Where a trial is in its life.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum TrialState {
+    /// Asked, not yet told.
+    Pending,
+    /// Told a quality or a collision; in the model.
+    Completed,
+    /// Could not be evaluated because of its parameters; left out of the model.
+    Failed,
+    /// Given up for reasons unrelated to its parameters; never modelled, never re-suggested.
+    Abandoned,
+}
+
+impl TrialState {
+    pub const ALL: [TrialState; 4] = [
+        TrialState::Pending,
+        TrialState::Completed,
+        TrialState::Failed,
+        TrialState::Abandoned,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            TrialState::Pending => "pending",
+            TrialState::Completed => "completed",
+            TrialState::Failed => "failed",
+            TrialState::Abandoned => "abandoned",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|state| state.as_str() == s)
+    }
+}
+
+/// Where a trial's point came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum TrialOrigin {
+    /// A Latin hypercube point of the initial design, handed out by ask.
+    InitialDesign,
+    /// The maximiser of the acquisition function, handed out by ask.
+    Acquisition,
+    /// A uniform random point, handed out by ask after the initial design while nothing is
+    /// modelled yet (every earlier trial failed or is pending).
+    Random,
+    /// Told without ask.
+    Imported,
+}
+
+impl TrialOrigin {
+    pub const ALL: [TrialOrigin; 4] = [
+        TrialOrigin::InitialDesign,
+        TrialOrigin::Acquisition,
+        TrialOrigin::Random,
+        TrialOrigin::Imported,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            TrialOrigin::InitialDesign => "initial_design",
+            TrialOrigin::Acquisition => "acquisition",
+            TrialOrigin::Random => "random",
+            TrialOrigin::Imported => "imported",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|origin| origin.as_str() == s)
+    }
+}
+
+/// The observed result of a trial.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Outcome {
+    /// A measured quality (finite), maximised as is.
+    Quality { value: f64 },
+    /// The hand collided with the object; `contacts` links and palm intersected it.
+    Collision { contacts: u32 },
+    /// The parameters made the trial impossible to evaluate; left out of the model.
+    Failed { reason: String },
+    /// Given up for reasons unrelated to the parameters; never modelled.
+    Abandoned,
+}
+
+impl Outcome {
+    /// The state a trial with this outcome is in.
+    pub fn state(&self) -> TrialState {
+        match self {
+            Outcome::Quality { .. } | Outcome::Collision { .. } => TrialState::Completed,
+            Outcome::Failed { .. } => TrialState::Failed,
+            Outcome::Abandoned => TrialState::Abandoned,
+        }
+    }
+}
+
+/// One evaluation of the objective.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Trial {
+    pub id: Id,
+    pub study_id: Id,
+    pub state: TrialState,
+    pub origin: TrialOrigin,
+    /// Index into the initial design, for initial-design trials.
+    pub design_index: Option<u32>,
+    /// The client that asked for it, if it gave an id.
+    pub client_id: Option<String>,
+    /// The point in the user's units.
+    #[schema(value_type = Object)]
+    pub parameters: Assignment,
+    /// The point in the unit cube, in parameter order.
+    pub unit: Vec<f64>,
+    pub outcome: Option<Outcome>,
+    /// What the trial contributes to the model (quality, or penalised collision); none when the
+    /// trial is pending, failed or abandoned.
+    pub target: Option<f64>,
+    /// RFC 3339, UTC.
+    pub created_at: String,
+    pub finished_at: Option<String>,
+}
+
+/// A request for new trials.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct AskRequest {
+    /// How many trials, 1 to 64; default 1.
+    #[serde(default = "default_count")]
+    pub count: u32,
+    /// Makes ask retry-safe: while this client holds unfinished trials, asking returns them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub client_id: Option<String>,
+}
+
+impl Default for AskRequest {
+    fn default() -> Self {
+        Self {
+            count: default_count(),
+            client_id: None,
+        }
+    }
+}
+
+fn default_count() -> u32 {
+    1
+}
+
+/// The trials handed out by ask.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct AskResponse {
+    pub trials: Vec<Trial>,
+    /// True when these are the client's unfinished trials from an earlier ask.
+    pub resumed: bool,
+}
+
+/// The outcome of an asked trial.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct TellRequest {
+    pub outcome: Outcome,
+}
+
+/// A trial told without ask, for example an earlier evaluation imported into the study.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ImportRequest {
+    /// Every parameter of the study, by name, inside its bounds.
+    #[schema(value_type = Object)]
+    pub parameters: Assignment,
+    pub outcome: Outcome,
+}
+
+/// Paging of a list: `limit` items (1 to 1000, default 100) after skipping `offset`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct PageQuery {
+    pub limit: Option<u32>,
+    pub offset: Option<u64>,
+}
+
+/// Paging of the trials of a study, optionally only those in one state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct TrialQuery {
+    pub state: Option<TrialState>,
+    pub limit: Option<u32>,
+    pub offset: Option<u64>,
+}
+
+/// One page of a list, in creation order.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Page<T> {
+    pub items: Vec<T>,
+    /// Items in the whole list.
+    pub total: u64,
+    pub offset: u64,
+    pub limit: u32,
+}
+
+/// An observed trial singled out as the current best.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Incumbent {
+    pub trial_id: Id,
+    #[schema(value_type = Object)]
+    pub parameters: Assignment,
+    pub unit: Vec<f64>,
+    /// The trial's model target.
+    pub target: f64,
+    /// For the observed incumbent its target; for the unscented one u(x), the expected target
+    /// under the input noise as the unscented transform estimates it.
+    pub value: f64,
+}
+
+/// Both incumbents. The study's strategy names the one it recommends: `unscented` for UBO,
+/// `observed` for BO.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Best {
+    pub strategy: Strategy,
+    /// Completed trials in the model.
+    pub observations: u64,
+    pub observed: Option<Incumbent>,
+    pub unscented: Option<Incumbent>,
+}
+
+/// Points at which to evaluate the model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PredictRequest {
+    /// 1 to 1000 points, each with every parameter of the study.
+    #[schema(value_type = Vec<Object>)]
+    pub points: Vec<Assignment>,
+}
+
+/// The model's prediction at one point, on the raw target scale.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct PointPrediction {
+    #[schema(value_type = Object)]
+    pub parameters: Assignment,
+    pub unit: Vec<f64>,
+    pub mean: f64,
+    pub std: f64,
+    /// Expected improvement over the strategy's incumbent value.
+    pub ei: f64,
+    /// Unscented expected improvement.
+    pub uei: f64,
+}
+
+/// Predictions in the order of the points asked for.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct PredictResponse {
+    pub predictions: Vec<PointPrediction>,
+}
+
+/// The answer of `GET /healthz`.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+pub struct Health {
+    pub status: String,
+}
+
+/// One thing wrong with a request.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+pub struct FieldError {
+    /// JSON pointer (RFC 6901) into the request body, or the name of a query or path parameter.
+    pub pointer: String,
+    pub detail: String,
+}
+
+/// An error, as an RFC 9457 problem details object (`application/problem+json`).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+pub struct Problem {
+    /// A URI naming the kind of problem; relative to the API (`/problems/...`).
+    #[serde(rename = "type")]
+    pub kind: String,
+    pub title: String,
+    pub status: u16,
+    pub detail: String,
+    /// The request path.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub instance: Option<String>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub errors: Vec<FieldError>,
+}
