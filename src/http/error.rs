@@ -188,9 +188,13 @@ fn framework_problem(
             let allowed = headers
                 .get(header::ALLOW)
                 .and_then(|v| v.to_str().ok())
-                .unwrap_or("");
+                .filter(|v| !v.is_empty())
+                .map_or_else(
+                    || "the Allow header lists the methods it takes".to_owned(),
+                    |v| format!("it takes {v}"),
+                );
             ApiError::MethodNotAllowed {
-                detail: format!("{method} is not allowed on {path}; allowed: {allowed}"),
+                detail: format!("{method} is not allowed on {path}; {allowed}"),
             }
         }
         StatusCode::PAYLOAD_TOO_LARGE => ApiError::PayloadTooLarge {

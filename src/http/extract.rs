@@ -69,8 +69,13 @@ fn json_error(pointer: &str, error: &serde_json::Error) -> ApiError {
     } else {
         format!(" at {pointer}")
     };
+    let field = if pointer.is_empty() {
+        String::new()
+    } else {
+        format!("{pointer}: ")
+    };
     match error.classify() {
-        Category::Data => ApiError::invalid(pointer, format!("invalid value{at}: {error}")),
+        Category::Data => ApiError::invalid(pointer, format!("{field}{error}")),
         // serde_json refuses numbers that overflow f64 (such as 1e999) as a syntax error; they
         // are the only way JSON can spell a non-finite number.
         Category::Syntax if error.to_string().starts_with("number out of range") => {
