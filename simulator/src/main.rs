@@ -1,3 +1,199 @@
-fn main() {
-    println!("grasp-sim");
+//! `grasp-sim` command line: trial, render, scan, bench, bounds.
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use grasp_sim::{ConeModel, ObjectKind, Offset, SimConfig, Simulator};
+
+#[derive(Parser)]
+#[command(
+    name = "grasp-sim",
+    about = "iCub-like hand grasp simulator (Simox rules)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(clap::Args, Clone)]
+struct Common {
+    /// Object: glass, bottle or mug.
+    #[arg(long, default_value = "glass")]
+    object: ObjectKind,
+    /// Friction cone: simox (45-degree quirk, default) or true.
+    #[arg(long, value_enum, default_value = "simox")]
+    cone: ConeModel,
+    /// Bisect the last closing step (iterations).
+    #[arg(long)]
+    bisect: Option<u32>,
+    /// Additive seeded quality noise (standard deviation; paper 1e-4).
+    #[arg(long, default_value_t = 0.0)]
+    noise: f64,
+}
+
+impl Common {
+    fn sim(&self, lift: bool) -> Simulator {
+        let mut c = SimConfig::default();
+        c.quality.cone = self.cone;
+        c.close.bisect = self.bisect;
+        c.noise = self.noise;
+        c.lift = lift;
+        Simulator::with_config(self.object, c)
+    }
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// One trial; prints the outcome as JSON.
+    Trial {
+        #[command(flatten)]
+        common: Common,
+        /// dx,dy[,dz] in mm (object frame; dz = retreat from the facet).
+        #[arg(long, allow_hyphen_values = true, default_value = "0,0,0")]
+        offset: Offset,
+        /// Seed of the optional noise.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Run the rapier lift check after closing.
+        #[arg(long)]
+        lift: bool,
+    },
+    /// Draws a trial's grasp in three orthographic views (PNG).
+    Render {
+        #[command(flatten)]
+        common: Common,
+        /// dx,dy[,dz] in mm.
+        #[arg(long, allow_hyphen_values = true, default_value = "0,0,0")]
+        offset: Offset,
+        /// Seed of the optional noise.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Run the rapier lift check too.
+        #[arg(long)]
+        lift: bool,
+        /// Output PNG.
+        #[arg(long, default_value = "grasp.png")]
+        out: std::path::PathBuf,
+    },
+    /// Quality over the x-y search plane at a fixed dz, collisions marked (PNG).
+    Scan {
+        #[command(flatten)]
+        common: Common,
+        /// The fixed retreat dz (mm); default: the object's 2-D plane.
+        #[arg(long)]
+        z: Option<f64>,
+        /// Grid columns (dx).
+        #[arg(long, default_value_t = 41)]
+        nx: usize,
+        /// Grid rows (dy).
+        #[arg(long, default_value_t = 41)]
+        ny: usize,
+        /// Output PNG.
+        #[arg(long, default_value = "map.png")]
+        out: std::path::PathBuf,
+    },
+    /// Trial cost (median, p95) per object over an n x n x n grid of offsets.
+    Bench {
+        #[command(flatten)]
+        common: Common,
+        /// Grid points per axis.
+        #[arg(long, default_value_t = 8)]
+        n: usize,
+        /// Only this object (default: all three).
+        #[arg(long)]
+        only: Option<ObjectKind>,
+    },
+    /// Search bounds and the 2-D plane of every object, as JSON.
+    Bounds {
+        #[command(flatten)]
+        common: Common,
+    },
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.cmd {
+        Cmd::Trial {
+            common,
+            offset,
+            seed,
+            lift,
+        } => {
+            let sim = common.sim(lift);
+            let t = std::time::Instant::now();
+            let out = sim.trial(offset, seed);
+            eprintln!("trial took {:.2} ms", t.elapsed().as_secs_f64() * 1e3);
+            println!("{}", serde_json::to_string_pretty(&out)?);
+        }
+        Cmd::Render {
+            common,
+            offset,
+            seed,
+            lift,
+            out,
+        } => {
+            let sim = common.sim(lift);
+            let o = sim.trial(offset, seed);
+            grasp_sim::render::render_grasp(&sim, &o, &out)?;
+            println!("{}", serde_json::to_string(&o)?);
+            eprintln!("wrote {}", out.display());
+        }
+        Cmd::Scan {
+            common,
+            z,
+            nx,
+            ny,
+            out,
+        } => {
+            let sim = common.sim(false);
+            let dz = z.unwrap_or_else(|| sim.z_2d());
+            let t = std::time::Instant::now();
+            let s = grasp_sim::render::scan(&sim, dz, nx, ny);
+            eprintln!(
+                "{} trials in {:.1} s",
+                s.outcomes.len(),
+                t.elapsed().as_secs_f64()
+            );
+            grasp_sim::render::render_scan(&sim, &s, &out)?;
+            eprintln!("wrote {}", out.display());
+        }
+        Cmd::Bench { common, n, only } => {
+            let cfg = common.sim(false).config;
+            println!(
+                "| object | trials | collisions | median ms | p95 ms | max ms | median ms (closed) | mean contacts | OWS ms |"
+            );
+            println!("|---|---|---|---|---|---|---|---|---|");
+            for kind in ObjectKind::ALL {
+                if only.is_some_and(|o| o != kind) {
+                    continue;
+                }
+                let r = grasp_sim::bench::bench_object(kind, &cfg, n);
+                println!(
+                    "| {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} | {:.0} |",
+                    r.object,
+                    r.trials,
+                    r.collisions,
+                    r.median_ms,
+                    r.p95_ms,
+                    r.max_ms,
+                    r.median_closed_ms,
+                    r.mean_contacts,
+                    r.ows_ms
+                );
+            }
+        }
+        Cmd::Bounds { common } => {
+            for kind in ObjectKind::ALL {
+                let mut c = common.clone();
+                c.object = kind;
+                let sim = c.sim(false);
+                let b = sim.bounds();
+                println!(
+                    "{}",
+                    serde_json::json!({"object": kind, "bounds": b, "z_2d": sim.z_2d(),
+                        "L": sim.object.l_max, "center": sim.object.center})
+                );
+            }
+        }
+    }
+    Ok(())
 }
