@@ -1,0 +1,161 @@
+//! The `ubo` binary killed with SIGKILL in the middle of a study and started again on the same
+//! database: nothing told is lost, and the study continues exactly as if it had not stopped.
+
+mod common;
+
+use std::process::{Child, Command, Stdio};
+
+use common::ok;
+use serde_json::{Value, json};
+use ubo::wire::{AskResponse, Id, Page, Study, Trial, TrialState};
+
+/// The real binary serving `db` on a free loopback port.
+struct Binary {
+    child: Child,
+    base: String,
+    client: reqwest::Client,
+}
+
+impl Binary {
+    async fn start(db: &std::path::Path) -> Self {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let child = Command::new(env!("CARGO_BIN_EXE_ubo"))
+            .args(["serve", "--addr", &format!("127.0.0.1:{port}")])
+            .arg("--db")
+            .arg(db)
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .spawn()
+            .expect("start ubo");
+        let binary = Self {
+            child,
+            base: format!("http://127.0.0.1:{port}"),
+            client: reqwest::Client::new(),
+        };
+        for _ in 0..400 {
+            if let Ok(r) = binary.client.get(binary.url("/healthz")).send().await
+                && r.status().is_success()
+            {
+                return binary;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(25)).await;
+        }
+        panic!("ubo did not come up on port {port}");
+    }
+
+    fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.base)
+    }
+
+    async fn post<T: serde::de::DeserializeOwned>(&self, path: &str, body: Value, status: u16) -> T {
+        ok(self.client.post(self.url(path)).json(&body).send().await.unwrap(), status).await
+    }
+
+    async fn get<T: serde::de::DeserializeOwned>(&self, path: &str) -> T {
+        ok(self.client.get(self.url(path)).send().await.unwrap(), 200).await
+    }
+
+    /// Asks and tells `n` trials of a study, returning their points.
+    async fn run(&self, study: Id, n: usize) -> Vec<Vec<f64>> {
+        let mut points = Vec::new();
+        for _ in 0..n {
+            let asked: AskResponse = self.post(&format!("/v1/studies/{study}/ask"), json!({}), 200).await;
+            let trial = &asked.trials[0];
+            let path = format!("/v1/studies/{study}/trials/{}/tell", trial.id);
+            let outcome = json!({"outcome": {"kind": "quality", "value": objective(&trial.unit)}});
+            let _: Trial = self.post(&path, outcome, 200).await;
+            points.push(trial.unit.clone());
+        }
+        points
+    }
+
+    /// SIGKILL: no shutdown, no checkpoint.
+    fn kill(mut self) {
+        self.child.kill().expect("SIGKILL");
+        self.child.wait().unwrap();
+    }
+}
+
+impl Drop for Binary {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn objective(x: &[f64]) -> f64 {
+    (6.0 * x[0]).sin() + (-(x[1] - 0.3).powi(2) * 8.0).exp()
+}
+
+fn study_body(name: &str) -> Value {
+    json!({
+        "name": name,
+        "parameters": [{"name": "a", "low": -1, "high": 1}, {"name": "b", "low": 0, "high": 2}],
+        "initial_design": 4,
+        // A short MCMC chain: the restarted engine must pick it up where it stopped.
+        "hyperparameters": {"mode": "mcmc", "particles": 3, "burn_in": 20, "sweeps": 2},
+        "seed": 42
+    })
+}
+
+#[tokio::test]
+async fn a_killed_server_loses_nothing_and_continues_the_study() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("ubo.db");
+
+    let first = Binary::start(&db).await;
+    let reference: Study = first.post("/v1/studies", study_body("uninterrupted"), 201).await;
+    let interrupted: Study = first.post("/v1/studies", study_body("interrupted"), 201).await;
+    // The reference study makes the same calls without a restart in between.
+    let mut expected = first.run(reference.id, 6).await;
+    let reference_held: AskResponse = first
+        .post(&format!("/v1/studies/{}/ask", reference.id), json!({"client_id": "arm"}), 200)
+        .await;
+    let path = format!("/v1/studies/{}/trials/{}/tell", reference.id, reference_held.trials[0].id);
+    let _: Trial = first.post(&path, json!({"outcome": {"kind": "abandoned"}}), 200).await;
+    expected.push(reference_held.trials[0].unit.clone());
+    expected.extend(first.run(reference.id, 3).await);
+
+    let mut points = first.run(interrupted.id, 6).await;
+    // One more trial asked and left pending when the server dies.
+    let held: AskResponse = first
+        .post(&format!("/v1/studies/{}/ask", interrupted.id), json!({"client_id": "arm"}), 200)
+        .await;
+    first.kill();
+
+    let second = Binary::start(&db).await;
+    let study: Study = second.get(&format!("/v1/studies/{}", interrupted.id)).await;
+    assert_eq!(
+        (study.progress.completed, study.progress.pending, study.progress.asked),
+        (6, 1, 7)
+    );
+    let trials: Page<Trial> = second
+        .get(&format!("/v1/studies/{}/trials", interrupted.id))
+        .await;
+    for (trial, point) in trials.items.iter().zip(&points) {
+        assert_eq!(&trial.unit, point);
+        assert_eq!(trial.target, Some(objective(point)), "trial {}", trial.id);
+    }
+    // The pending trial survived too, and its client gets it back.
+    let resumed: AskResponse = second
+        .post(&format!("/v1/studies/{}/ask", interrupted.id), json!({"client_id": "arm"}), 200)
+        .await;
+    assert!(resumed.resumed);
+    assert_eq!(resumed.trials, held.trials);
+    let path = format!("/v1/studies/{}/trials/{}/tell", interrupted.id, held.trials[0].id);
+    let abandoned: Trial = second.post(&path, json!({"outcome": {"kind": "abandoned"}}), 200).await;
+    assert_eq!(abandoned.state, TrialState::Abandoned);
+
+    points.push(held.trials[0].unit.clone());
+    points.extend(second.run(interrupted.id, 3).await);
+    let study: Study = second.get(&format!("/v1/studies/{}", interrupted.id)).await;
+    assert_eq!((study.progress.completed, study.progress.asked), (9, 10));
+    // After the restart the study goes on bit for bit as the one that never stopped: the engine
+    // was rebuilt from the stored settings, chain state and observations.
+    assert_eq!(points, expected);
+    second.kill();
+}
