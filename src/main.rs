@@ -7,7 +7,11 @@ use ubo::http::ServerConfig;
 use ubo::storage::Durability;
 
 #[derive(Parser)]
-#[command(name = "ubo", version, about = "Unscented Bayesian optimisation ask/tell server")]
+#[command(
+    name = "ubo",
+    version,
+    about = "Unscented Bayesian optimisation ask/tell server"
+)]
 struct Cli {
     /// Log format on stderr.
     #[arg(long, env = "UBO_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text, global = true)]
@@ -49,11 +53,16 @@ enum Bench {
     /// HTTP load benchmark on loopback: tell throughput and the latency an ask adds to the
     /// engine.
     Http(ubo::http::bench::HttpBenchArgs),
+    /// Engine benchmark: the time of one full suggestion (hyperparameter update plus
+    /// acquisition maximisation) for d = 3 at growing observation counts.
+    Engine(ubo::study::bench::EngineBenchArgs),
 }
 
 fn init_logging(format: LogFormat) {
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
-    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
     match format {
         LogFormat::Text => builder.init(),
         LogFormat::Json => builder.json().init(),
@@ -95,6 +104,18 @@ async fn main() -> anyhow::Result<()> {
         }
         Command::Bench { bench } => match bench {
             Bench::Http(args) => ubo::http::bench::run(args).await?,
+            Bench::Engine(args) => {
+                let report = tokio::task::spawn_blocking(move || {
+                    let report = ubo::study::bench::run(&args);
+                    (report, args.json)
+                })
+                .await?;
+                ubo::study::bench::print(&report.0);
+                if let Some(path) = report.1 {
+                    std::fs::write(path, serde_json::to_string_pretty(&report.0)?)?;
+                }
+                println!("{}", serde_json::to_string(&report.0)?);
+            }
         },
     }
     Ok(())

@@ -78,14 +78,15 @@ fn default_lambda() -> f64 {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(tag = "mode", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Hyperparameters {
-    /// Marginalised by slice sampling over `particles` consecutive sweeps.
+    /// Marginalised by slice sampling with `particles` chains; `burn_in` sweeps on the first fit,
+    /// `sweeps` more per refit. Absent numbers take the engine's defaults (the study shows them).
     Mcmc {
-        #[serde(default = "default_particles")]
-        particles: u32,
-        #[serde(default = "default_burn_in")]
-        burn_in: u32,
-        #[serde(default = "default_sweeps")]
-        sweeps: u32,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        particles: Option<u32>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        burn_in: Option<u32>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        sweeps: Option<u32>,
     },
     /// The posterior mode.
     Map,
@@ -94,28 +95,6 @@ pub enum Hyperparameters {
         length_scales: Vec<f64>,
         signal_variance: f64,
     },
-}
-
-impl Default for Hyperparameters {
-    fn default() -> Self {
-        Hyperparameters::Mcmc {
-            particles: default_particles(),
-            burn_in: default_burn_in(),
-            sweeps: default_sweeps(),
-        }
-    }
-}
-
-fn default_particles() -> u32 {
-    10
-}
-
-fn default_burn_in() -> u32 {
-    100
-}
-
-fn default_sweeps() -> u32 {
-    10
 }
 
 /// A request to create a study. Everything but `name` and `parameters` has the paper's default.
@@ -127,7 +106,7 @@ pub struct StudyCreate {
     pub parameters: Vec<ParameterSpec>,
     #[serde(default)]
     pub strategy: Strategy,
-    /// Default 0.03 for every parameter.
+    /// Default (paper) 0.03 for every parameter.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub input_noise: Option<InputNoise>,
     /// The unscented transform's k; default 1.
@@ -144,6 +123,7 @@ pub struct StudyCreate {
     /// Standard deviation of the observation noise on the raw target scale; default 1e-4.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub observation_noise: Option<f64>,
+    /// Default: MCMC with the engine's default particles, burn-in and sweeps.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub hyperparameters: Option<Hyperparameters>,
     /// Seed of every random choice of the study; drawn at random when absent.
@@ -188,7 +168,7 @@ pub struct Progress {
 /// A study.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Study {
-    pub id: Id,
+    pub id: i64,
     pub name: String,
     pub parameters: Vec<ParameterSpec>,
     pub settings: StudySettings,
@@ -300,8 +280,8 @@ impl Outcome {
 /// One evaluation of the objective.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Trial {
-    pub id: Id,
-    pub study_id: Id,
+    pub id: i64,
+    pub study_id: i64,
     pub state: TrialState,
     pub origin: TrialOrigin,
     /// Index into the initial design, for initial-design trials.
@@ -309,7 +289,7 @@ pub struct Trial {
     /// The client that asked for it, if it gave an id.
     pub client_id: Option<String>,
     /// The point in the user's units.
-    #[schema(value_type = Object)]
+    #[schema(value_type = BTreeMap<String, f64>)]
     pub parameters: Assignment,
     /// The point in the unit cube, in parameter order.
     pub unit: Vec<f64>,
@@ -367,7 +347,7 @@ pub struct TellRequest {
 #[serde(deny_unknown_fields)]
 pub struct ImportRequest {
     /// Every parameter of the study, by name, inside its bounds.
-    #[schema(value_type = Object)]
+    #[schema(value_type = BTreeMap<String, f64>)]
     pub parameters: Assignment,
     pub outcome: Outcome,
 }
@@ -404,8 +384,8 @@ pub struct Page<T> {
 /// An observed trial singled out as the current best.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Incumbent {
-    pub trial_id: Id,
-    #[schema(value_type = Object)]
+    pub trial_id: i64,
+    #[schema(value_type = BTreeMap<String, f64>)]
     pub parameters: Assignment,
     pub unit: Vec<f64>,
     /// The trial's model target.
@@ -431,14 +411,14 @@ pub struct Best {
 #[serde(deny_unknown_fields)]
 pub struct PredictRequest {
     /// 1 to 1000 points, each with every parameter of the study.
-    #[schema(value_type = Vec<Object>)]
+    #[schema(value_type = Vec<BTreeMap<String, f64>>)]
     pub points: Vec<Assignment>,
 }
 
 /// The model's prediction at one point, on the raw target scale.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct PointPrediction {
-    #[schema(value_type = Object)]
+    #[schema(value_type = BTreeMap<String, f64>)]
     pub parameters: Assignment,
     pub unit: Vec<f64>,
     pub mean: f64,

@@ -4,9 +4,7 @@ mod common;
 
 use common::{TestServer, ok, problem, quick_study};
 use serde_json::json;
-use ubo::wire::{
-    Best, Page, PredictResponse, Progress, Study, Trial, TrialOrigin, TrialState,
-};
+use ubo::wire::{Best, Page, PredictResponse, Progress, Study, Trial, TrialOrigin, TrialState};
 
 #[tokio::test]
 async fn a_study_goes_from_create_to_best() {
@@ -28,7 +26,11 @@ async fn a_study_goes_from_create_to_best() {
     }
     for t in &asked.trials {
         let told = server
-            .tell(study.id, t.id, json!({"kind": "quality", "value": t.unit[0]}))
+            .tell(
+                study.id,
+                t.id,
+                json!({"kind": "quality", "value": t.unit[0]}),
+            )
             .await;
         assert_eq!(told.state, TrialState::Completed);
         assert_eq!(told.target, Some(t.unit[0]));
@@ -38,17 +40,29 @@ async fn a_study_goes_from_create_to_best() {
     let next = server.ask(study.id, json!({})).await.trials.remove(0);
     assert_eq!(next.design_index, Some(2));
     let collided = server
-        .tell(study.id, next.id, json!({"kind": "collision", "contacts": 5}))
+        .tell(
+            study.id,
+            next.id,
+            json!({"kind": "collision", "contacts": 5}),
+        )
         .await;
     assert!((collided.target.unwrap() + (1.0 - (-0.5f64).exp())).abs() < 1e-12);
     let failing = server.ask(study.id, json!({})).await.trials.remove(0);
     assert_ne!(failing.origin, TrialOrigin::InitialDesign);
     let failed = server
-        .tell(study.id, failing.id, json!({"kind": "failed", "reason": "IK"}))
+        .tell(
+            study.id,
+            failing.id,
+            json!({"kind": "failed", "reason": "IK"}),
+        )
         .await;
     assert_eq!((failed.state, failed.target), (TrialState::Failed, None));
 
-    let best: Best = ok(server.get(&format!("/v1/studies/{}/best", study.id)).await, 200).await;
+    let best: Best = ok(
+        server.get(&format!("/v1/studies/{}/best", study.id)).await,
+        200,
+    )
+    .await;
     assert_eq!(best.observations, 3);
     let observed = best.observed.expect("an observed incumbent");
     // The two quality trials were told their own x; the collision is penalised below 0.
@@ -78,10 +92,20 @@ async fn a_study_goes_from_create_to_best() {
         assert!(p.mean.is_finite() && p.std >= 0.0 && p.ei >= 0.0 && p.uei >= 0.0);
     }
 
-    let progress: Progress =
-        ok(server.get(&format!("/v1/studies/{}/progress", study.id)).await, 200).await;
+    let progress: Progress = ok(
+        server
+            .get(&format!("/v1/studies/{}/progress", study.id))
+            .await,
+        200,
+    )
+    .await;
     assert_eq!(
-        (progress.completed, progress.failed, progress.pending, progress.asked),
+        (
+            progress.completed,
+            progress.failed,
+            progress.pending,
+            progress.asked
+        ),
         (3, 1, 0, 4)
     );
     server.stop().await;
@@ -102,7 +126,10 @@ async fn telling_is_idempotent_and_conflicts_are_refused() {
     let path = format!("/v1/studies/{}/trials/{}/tell", study.id, trial.id);
     let conflict = problem(
         server
-            .post(&path, &json!({"outcome": {"kind": "quality", "value": 0.7}}))
+            .post(
+                &path,
+                &json!({"outcome": {"kind": "quality", "value": 0.7}}),
+            )
             .await,
         409,
     )
@@ -132,18 +159,16 @@ async fn a_client_id_makes_ask_retry_safe() {
     assert!(retried.resumed);
     assert_eq!(first.trials, retried.trials);
     // Another client gets other points.
-    let other = server
-        .ask(study.id, json!({"client_id": "robot-2"}))
-        .await;
+    let other = server.ask(study.id, json!({"client_id": "robot-2"})).await;
     assert!(!other.resumed);
     assert!(first.trials.iter().all(|t| t.unit != other.trials[0].unit));
     // Once its trials are finished the client gets new ones.
     for t in &first.trials {
-        server.tell(study.id, t.id, json!({"kind": "abandoned"})).await;
+        server
+            .tell(study.id, t.id, json!({"kind": "abandoned"}))
+            .await;
     }
-    let fresh = server
-        .ask(study.id, json!({"client_id": "robot-1"}))
-        .await;
+    let fresh = server.ask(study.id, json!({"client_id": "robot-1"})).await;
     assert!(!fresh.resumed);
     assert_eq!(fresh.trials[0].design_index, Some(3));
     assert_eq!(fresh.trials[0].client_id.as_deref(), Some("robot-1"));
@@ -190,7 +215,10 @@ async fn imports_listing_budget_and_delete() {
         .await;
     let progress = server.study(study.id).await.progress;
     assert_eq!(progress.budget_left, Some(1));
-    assert_eq!((progress.total, progress.asked, progress.abandoned), (6, 3, 1));
+    assert_eq!(
+        (progress.total, progress.asked, progress.abandoned),
+        (6, 3, 1)
+    );
 
     let pending: Page<Trial> = ok(
         server
@@ -226,7 +254,10 @@ async fn imports_listing_budget_and_delete() {
     problem(server.get(&format!("/v1/studies/{}", study.id)).await, 404).await;
     problem(
         server
-            .get(&format!("/v1/studies/{}/trials/{}", study.id, asked.trials[1].id))
+            .get(&format!(
+                "/v1/studies/{}/trials/{}",
+                study.id, asked.trials[1].id
+            ))
             .await,
         404,
     )
@@ -244,13 +275,21 @@ async fn health_metrics_and_openapi_answer() {
         .await;
     let _ = server.ask(study.id, json!({})).await;
     let metrics = server.get("/metrics").await;
-    assert!(metrics.headers()["content-type"].to_str().unwrap().starts_with("text/plain"));
+    assert!(
+        metrics.headers()["content-type"]
+            .to_str()
+            .unwrap()
+            .starts_with("text/plain")
+    );
     let text = metrics.text().await.unwrap();
     assert!(text.contains(
         r#"ubo_http_requests_total{route="/v1/studies/{study_id}/ask",method="POST",status="200"} 2"#
     ), "{text}");
     assert!(text.contains("ubo_ask_duration_seconds_count 2"), "{text}");
-    assert!(text.contains(r#"ubo_trials{state="completed"} 1"#), "{text}");
+    assert!(
+        text.contains(r#"ubo_trials{state="completed"} 1"#),
+        "{text}"
+    );
     assert!(text.contains(r#"ubo_trials{state="pending"} 1"#), "{text}");
     let doc: serde_json::Value = ok(server.get("/openapi.json").await, 200).await;
     assert!(doc["paths"]["/v1/studies/{study_id}/ask"]["post"].is_object());

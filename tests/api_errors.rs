@@ -51,7 +51,12 @@ impl Case {
 
 /// Everything the study's data looks like from outside.
 async fn snapshot(server: &TestServer, study: i64) -> String {
-    let study = server.get(&format!("/v1/studies/{study}")).await.text().await.unwrap();
+    let study = server
+        .get(&format!("/v1/studies/{study}"))
+        .await
+        .text()
+        .await
+        .unwrap();
     let trials = server
         .get("/v1/studies/1/trials?limit=1000")
         .await
@@ -70,13 +75,16 @@ async fn bad_requests_get_problem_bodies_and_change_nothing() {
         {"name": "x", "low": 0.0, "high": 1.0},
         {"name": "y", "low": -2.0, "high": 2.0}
     ]);
-    body["hyperparameters"] = json!({"mode": "fixed", "length_scales": [0.2, 0.2], "signal_variance": 1.0});
+    body["hyperparameters"] =
+        json!({"mode": "fixed", "length_scales": [0.2, 0.2], "signal_variance": 1.0});
     body["budget"] = json!(4);
     let study = server.create_study(body).await;
     assert_eq!(study.id, 1);
     let asked = server.ask(1, json!({"count": 2})).await;
     let (told, pending) = (asked.trials[0].id, asked.trials[1].id);
-    server.tell(1, told, json!({"kind": "quality", "value": 1.0})).await;
+    server
+        .tell(1, told, json!({"kind": "quality", "value": 1.0}))
+        .await;
 
     let s = "/v1/studies".to_owned();
     let ask = "/v1/studies/1/ask".to_owned();
@@ -251,7 +259,11 @@ async fn bad_requests_get_problem_bodies_and_change_nothing() {
         }
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
-    assert_eq!(before, snapshot(&server, 1).await, "a bad request changed stored data");
+    assert_eq!(
+        before,
+        snapshot(&server, 1).await,
+        "a bad request changed stored data"
+    );
     server.stop().await;
 }
 
@@ -295,7 +307,11 @@ async fn predict_before_any_observation_is_a_conflict() {
     let server = TestServer::start().await;
     let study = server.create_study(quick_study("empty", 2)).await;
     let path = format!("/v1/studies/{}/predict", study.id);
-    let p = problem(server.post(&path, &json!({"points": [{"x": 0.5}]})).await, 409).await;
+    let p = problem(
+        server.post(&path, &json!({"points": [{"x": 0.5}]})).await,
+        409,
+    )
+    .await;
     assert_eq!(p.kind, "/problems/no-observations");
     server.stop().await;
 }

@@ -38,9 +38,7 @@ async fn sixteen_clients_get_distinct_points_and_lose_no_tell() {
             tokio::spawn(async move {
                 let client_id = format!("client-{c}");
                 for _ in 0..TRIALS_PER_CLIENT {
-                    let asked = server
-                        .ask(study.id, json!({"client_id": client_id}))
-                        .await;
+                    let asked = server.ask(study.id, json!({"client_id": client_id})).await;
                     assert!(!asked.resumed, "{client_id} held no unfinished trial");
                     let trial = &asked.trials[0];
                     let key: Vec<u64> = trial.unit.iter().map(|v| v.to_bits()).collect();
@@ -49,7 +47,11 @@ async fn sixteen_clients_get_distinct_points_and_lose_no_tell() {
                     }
                     let value = objective(&trial.unit);
                     server
-                        .tell(study.id, trial.id, json!({"kind": "quality", "value": value}))
+                        .tell(
+                            study.id,
+                            trial.id,
+                            json!({"kind": "quality", "value": value}),
+                        )
                         .await;
                     held.lock().unwrap().remove(&key);
                 }
@@ -63,7 +65,12 @@ async fn sixteen_clients_get_distinct_points_and_lose_no_tell() {
     let progress = server.study(study.id).await.progress;
     let total = (CLIENTS * TRIALS_PER_CLIENT) as u64;
     assert_eq!(
-        (progress.completed, progress.pending, progress.asked, progress.total),
+        (
+            progress.completed,
+            progress.pending,
+            progress.asked,
+            progress.total
+        ),
         (total, 0, total, total)
     );
     let trials: Page<Trial> = ok(
@@ -90,7 +97,11 @@ async fn sixteen_clients_get_distinct_points_and_lose_no_tell() {
     // Initial design points in order, then model-based points.
     let design: Vec<u32> = trials.items.iter().filter_map(|t| t.design_index).collect();
     assert_eq!(design, (0..100).collect::<Vec<u32>>());
-    assert!(trials.items[100..].iter().all(|t| t.origin == TrialOrigin::Acquisition));
+    assert!(
+        trials.items[100..]
+            .iter()
+            .all(|t| t.origin == TrialOrigin::Acquisition)
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -122,7 +133,11 @@ async fn points_pending_at_the_same_time_all_differ() {
         }
         for (i, a) in trials.iter().enumerate() {
             for b in &trials[..i] {
-                assert_ne!(a.unit, b.unit, "round {round}: trials {} and {}", a.id, b.id);
+                assert_ne!(
+                    a.unit, b.unit,
+                    "round {round}: trials {} and {}",
+                    a.id, b.id
+                );
             }
         }
         let tells: Vec<_> = trials
@@ -142,5 +157,8 @@ async fn points_pending_at_the_same_time_all_differ() {
         }
     }
     let progress = server.study(study.id).await.progress;
-    assert_eq!((progress.completed, progress.pending), (4 * CLIENTS as u64, 0));
+    assert_eq!(
+        (progress.completed, progress.pending),
+        (4 * CLIENTS as u64, 0)
+    );
 }

@@ -51,8 +51,22 @@ impl Binary {
         format!("{}{path}", self.base)
     }
 
-    async fn post<T: serde::de::DeserializeOwned>(&self, path: &str, body: Value, status: u16) -> T {
-        ok(self.client.post(self.url(path)).json(&body).send().await.unwrap(), status).await
+    async fn post<T: serde::de::DeserializeOwned>(
+        &self,
+        path: &str,
+        body: Value,
+        status: u16,
+    ) -> T {
+        ok(
+            self.client
+                .post(self.url(path))
+                .json(&body)
+                .send()
+                .await
+                .unwrap(),
+            status,
+        )
+        .await
     }
 
     async fn get<T: serde::de::DeserializeOwned>(&self, path: &str) -> T {
@@ -63,7 +77,9 @@ impl Binary {
     async fn run(&self, study: Id, n: usize) -> Vec<Vec<f64>> {
         let mut points = Vec::new();
         for _ in 0..n {
-            let asked: AskResponse = self.post(&format!("/v1/studies/{study}/ask"), json!({}), 200).await;
+            let asked: AskResponse = self
+                .post(&format!("/v1/studies/{study}/ask"), json!({}), 200)
+                .await;
             let trial = &asked.trials[0];
             let path = format!("/v1/studies/{study}/trials/{}/tell", trial.id);
             let outcome = json!({"outcome": {"kind": "quality", "value": objective(&trial.unit)}});
@@ -108,29 +124,50 @@ async fn a_killed_server_loses_nothing_and_continues_the_study() {
     let db = dir.path().join("ubo.db");
 
     let first = Binary::start(&db).await;
-    let reference: Study = first.post("/v1/studies", study_body("uninterrupted"), 201).await;
-    let interrupted: Study = first.post("/v1/studies", study_body("interrupted"), 201).await;
+    let reference: Study = first
+        .post("/v1/studies", study_body("uninterrupted"), 201)
+        .await;
+    let interrupted: Study = first
+        .post("/v1/studies", study_body("interrupted"), 201)
+        .await;
     // The reference study makes the same calls without a restart in between.
     let mut expected = first.run(reference.id, 6).await;
     let reference_held: AskResponse = first
-        .post(&format!("/v1/studies/{}/ask", reference.id), json!({"client_id": "arm"}), 200)
+        .post(
+            &format!("/v1/studies/{}/ask", reference.id),
+            json!({"client_id": "arm"}),
+            200,
+        )
         .await;
-    let path = format!("/v1/studies/{}/trials/{}/tell", reference.id, reference_held.trials[0].id);
-    let _: Trial = first.post(&path, json!({"outcome": {"kind": "abandoned"}}), 200).await;
+    let path = format!(
+        "/v1/studies/{}/trials/{}/tell",
+        reference.id, reference_held.trials[0].id
+    );
+    let _: Trial = first
+        .post(&path, json!({"outcome": {"kind": "abandoned"}}), 200)
+        .await;
     expected.push(reference_held.trials[0].unit.clone());
     expected.extend(first.run(reference.id, 3).await);
 
     let mut points = first.run(interrupted.id, 6).await;
     // One more trial asked and left pending when the server dies.
     let held: AskResponse = first
-        .post(&format!("/v1/studies/{}/ask", interrupted.id), json!({"client_id": "arm"}), 200)
+        .post(
+            &format!("/v1/studies/{}/ask", interrupted.id),
+            json!({"client_id": "arm"}),
+            200,
+        )
         .await;
     first.kill();
 
     let second = Binary::start(&db).await;
     let study: Study = second.get(&format!("/v1/studies/{}", interrupted.id)).await;
     assert_eq!(
-        (study.progress.completed, study.progress.pending, study.progress.asked),
+        (
+            study.progress.completed,
+            study.progress.pending,
+            study.progress.asked
+        ),
         (6, 1, 7)
     );
     let trials: Page<Trial> = second
@@ -142,12 +179,21 @@ async fn a_killed_server_loses_nothing_and_continues_the_study() {
     }
     // The pending trial survived too, and its client gets it back.
     let resumed: AskResponse = second
-        .post(&format!("/v1/studies/{}/ask", interrupted.id), json!({"client_id": "arm"}), 200)
+        .post(
+            &format!("/v1/studies/{}/ask", interrupted.id),
+            json!({"client_id": "arm"}),
+            200,
+        )
         .await;
     assert!(resumed.resumed);
     assert_eq!(resumed.trials, held.trials);
-    let path = format!("/v1/studies/{}/trials/{}/tell", interrupted.id, held.trials[0].id);
-    let abandoned: Trial = second.post(&path, json!({"outcome": {"kind": "abandoned"}}), 200).await;
+    let path = format!(
+        "/v1/studies/{}/trials/{}/tell",
+        interrupted.id, held.trials[0].id
+    );
+    let abandoned: Trial = second
+        .post(&path, json!({"outcome": {"kind": "abandoned"}}), 200)
+        .await;
     assert_eq!(abandoned.state, TrialState::Abandoned);
 
     points.push(held.trials[0].unit.clone());

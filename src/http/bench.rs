@@ -79,7 +79,10 @@ pub struct HttpBenchReport {
 
 /// Runs the benchmark and prints a table and the JSON report.
 pub async fn run(args: HttpBenchArgs) -> anyhow::Result<()> {
-    anyhow::ensure!(args.tells > 0 && args.clients > 0 && args.asks > 0, "counts must be positive");
+    anyhow::ensure!(
+        args.tells > 0 && args.clients > 0 && args.asks > 0,
+        "counts must be positive"
+    );
     let dir = std::env::temp_dir().join(format!("ubo-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let result = run_in(&args, &dir.join("bench.db")).await;
@@ -94,7 +97,10 @@ pub async fn run(args: HttpBenchArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-async fn run_in(args: &HttpBenchArgs, db_path: &std::path::Path) -> anyhow::Result<HttpBenchReport> {
+async fn run_in(
+    args: &HttpBenchArgs,
+    db_path: &std::path::Path,
+) -> anyhow::Result<HttpBenchReport> {
     let db = Db::open(db_path, args.durability).await?;
     let listener = TcpListener::bind("127.0.0.1:0").await?;
     let base = format!("http://{}", listener.local_addr()?);
@@ -164,7 +170,11 @@ async fn create_study(
         .json(request)
         .send()
         .await?;
-    anyhow::ensure!(response.status().is_success(), "create study: {}", response.text().await?);
+    anyhow::ensure!(
+        response.status().is_success(),
+        "create study: {}",
+        response.text().await?
+    );
     Ok(response.json().await?)
 }
 
@@ -178,7 +188,12 @@ fn objective(x: &[f64]) -> f64 {
 
 /// A deterministic low-discrepancy point (additive recurrence), for trials the bench makes up.
 fn point(i: usize, dims: usize) -> Vec<f64> {
-    const ALPHAS: [f64; 4] = [0.618_033_988_7, 0.754_877_666_2, 0.569_840_290_9, 0.445_041_867_9];
+    const ALPHAS: [f64; 4] = [
+        0.618_033_988_7,
+        0.754_877_666_2,
+        0.569_840_290_9,
+        0.445_041_867_9,
+    ];
     (0..dims)
         .map(|d| ((i as f64 + 0.5) * ALPHAS[d % ALPHAS.len()]).fract())
         .collect()
@@ -226,7 +241,11 @@ async fn bench_tells(
                         .json(&body)
                         .send()
                         .await?;
-                    anyhow::ensure!(response.status().is_success(), "tell: {}", response.status());
+                    anyhow::ensure!(
+                        response.status().is_success(),
+                        "tell: {}",
+                        response.status()
+                    );
                     response.bytes().await?;
                     latencies.push(sent.elapsed());
                 }
@@ -260,7 +279,11 @@ async fn bench_asks(
             .json(&request)
             .send()
             .await?;
-        anyhow::ensure!(response.status().is_success(), "import: {}", response.text().await?);
+        anyhow::ensure!(
+            response.status().is_success(),
+            "import: {}",
+            response.text().await?
+        );
     }
     let mut round_trips = Vec::with_capacity(args.asks);
     let mut engine = Vec::with_capacity(args.asks);
@@ -272,7 +295,11 @@ async fn bench_asks(
             .send()
             .await?;
         let engine_time = server_timing(&response);
-        anyhow::ensure!(response.status().is_success(), "ask: {}", response.text().await?);
+        anyhow::ensure!(
+            response.status().is_success(),
+            "ask: {}",
+            response.text().await?
+        );
         let asked: wire::AskResponse = response.json().await?;
         let round_trip = sent.elapsed();
         if i > 0 {
@@ -299,28 +326,44 @@ async fn abandon(
 ) -> anyhow::Result<()> {
     for trial in &asked.trials {
         let response = client
-            .post(format!("{base}/v1/studies/{study}/trials/{}/tell", trial.id))
+            .post(format!(
+                "{base}/v1/studies/{study}/trials/{}/tell",
+                trial.id
+            ))
             .json(&wire::TellRequest {
                 outcome: wire::Outcome::Abandoned,
             })
             .send()
             .await?;
-        anyhow::ensure!(response.status().is_success(), "abandon: {}", response.status());
+        anyhow::ensure!(
+            response.status().is_success(),
+            "abandon: {}",
+            response.status()
+        );
     }
     Ok(())
 }
 
 fn print_table(r: &HttpBenchReport) {
     println!("ubo bench http (loopback, durability {})", r.durability);
-    println!("{:<44} {:>10} {:>10} {:>10}", "measure", "median", "p95", "mean");
+    println!(
+        "{:<44} {:>10} {:>10} {:>10}",
+        "measure", "median", "p95", "mean"
+    );
     let row = |name: &str, s: &Summary| {
         println!(
             "{:<44} {:>8.3}ms {:>8.3}ms {:>8.3}ms",
             name, s.median_ms, s.p95_ms, s.mean_ms
         );
     };
-    row(&format!("tell latency ({} clients)", r.clients), &r.tell_latency);
-    row(&format!("ask round trip (n = {})", r.observations), &r.ask_round_trip);
+    row(
+        &format!("tell latency ({} clients)", r.clients),
+        &r.tell_latency,
+    );
+    row(
+        &format!("ask round trip (n = {})", r.observations),
+        &r.ask_round_trip,
+    );
     row("  of which engine (Server-Timing)", &r.ask_engine);
     row("  added by HTTP + storage", &r.ask_added);
     println!(

@@ -34,11 +34,11 @@ pub fn new_study(request: wire::StudyCreate) -> Result<NewStudy, ApiError> {
         .collect();
     let space = Space::new(parameters).map_err(space_error)?;
     let dims = space.dims();
-    let input_noise = match request.input_noise {
-        None => vec![0.03; dims],
-        Some(wire::InputNoise::Uniform(s)) => vec![s; dims],
-        Some(wire::InputNoise::PerParameter(v)) => v,
+    let strategy = match request.strategy {
+        wire::Strategy::Ubo => Strategy::Ubo,
+        wire::Strategy::Bo => Strategy::Bo,
     };
+    let defaults = EngineSettings::paper(dims, strategy, request.seed.unwrap_or_else(rand::random));
     let metadata = request
         .metadata
         .unwrap_or_else(|| serde_json::Value::Object(Default::default()));
@@ -47,38 +47,39 @@ pub fn new_study(request: wire::StudyCreate) -> Result<NewStudy, ApiError> {
     }
     let penalty = request.collision_penalty.unwrap_or_default();
     let settings = EngineSettings {
-        strategy: match request.strategy {
-            wire::Strategy::Ubo => Strategy::Ubo,
-            wire::Strategy::Bo => Strategy::Bo,
+        input_noise: match request.input_noise {
+            None => defaults.input_noise.clone(),
+            Some(wire::InputNoise::Uniform(s)) => vec![s; dims],
+            Some(wire::InputNoise::PerParameter(v)) => v,
         },
-        input_noise,
-        sigma_point_k: request.sigma_point_k.unwrap_or(1.0),
-        initial_design: request.initial_design.unwrap_or(20) as usize,
-        observation_noise: request.observation_noise.unwrap_or(1e-4),
+        sigma_point_k: request.sigma_point_k.unwrap_or(defaults.sigma_point_k),
+        initial_design: request
+            .initial_design
+            .map_or(defaults.initial_design, |n| n as usize),
+        observation_noise: request
+            .observation_noise
+            .unwrap_or(defaults.observation_noise),
         collision_penalty: CollisionPenalty {
             enabled: penalty.enabled,
             lambda: penalty.lambda,
         },
-        hyperparameters: match request.hyperparameters.unwrap_or_default() {
-            wire::Hyperparameters::Mcmc {
+        hyperparameters: match request.hyperparameters {
+            None => defaults.hyperparameters.clone(),
+            Some(wire::Hyperparameters::Mcmc {
                 particles,
                 burn_in,
                 sweeps,
-            } => Hyperparameters::Mcmc {
-                particles: particles as usize,
-                burn_in: burn_in as usize,
-                sweeps: sweeps as usize,
-            },
-            wire::Hyperparameters::Map => Hyperparameters::Map,
-            wire::Hyperparameters::Fixed {
+            }) => mcmc(&defaults.hyperparameters, particles, burn_in, sweeps),
+            Some(wire::Hyperparameters::Map) => Hyperparameters::Map,
+            Some(wire::Hyperparameters::Fixed {
                 length_scales,
                 signal_variance,
-            } => Hyperparameters::Fixed {
+            }) => Hyperparameters::Fixed {
                 length_scales,
                 signal_variance,
             },
         },
-        seed: request.seed.unwrap_or_else(rand::random),
+        ..defaults
     };
     validate(dims, &settings).map_err(settings_error)?;
     Ok(NewStudy {
@@ -88,6 +89,28 @@ pub fn new_study(request: wire::StudyCreate) -> Result<NewStudy, ApiError> {
         budget: request.budget.map(u64::from),
         metadata,
     })
+}
+
+/// MCMC settings with the given numbers, the engine's defaults for the others.
+fn mcmc(
+    defaults: &Hyperparameters,
+    particles: Option<u32>,
+    burn_in: Option<u32>,
+    sweeps: Option<u32>,
+) -> Hyperparameters {
+    let (p, b, s) = match defaults {
+        Hyperparameters::Mcmc {
+            particles,
+            burn_in,
+            sweeps,
+        } => (*particles, *burn_in, *sweeps),
+        _ => (10, 100, 1),
+    };
+    Hyperparameters::Mcmc {
+        particles: particles.map_or(p, |n| n as usize),
+        burn_in: burn_in.map_or(b, |n| n as usize),
+        sweeps: sweeps.map_or(s, |n| n as usize),
+    }
 }
 
 fn space_error(e: SpaceError) -> ApiError {
@@ -286,9 +309,9 @@ pub fn study(record: &StudyRecord, counts: &TrialCounts) -> wire::Study {
                     burn_in,
                     sweeps,
                 } => wire::Hyperparameters::Mcmc {
-                    particles: *particles as u32,
-                    burn_in: *burn_in as u32,
-                    sweeps: *sweeps as u32,
+                    particles: Some(*particles as u32),
+                    burn_in: Some(*burn_in as u32),
+                    sweeps: Some(*sweeps as u32),
                 },
                 Hyperparameters::Map => wire::Hyperparameters::Map,
                 Hyperparameters::Fixed {

@@ -41,8 +41,12 @@ impl EngineSlot {
     ) -> Result<EngineRun<R>, ApiError> {
         let mut engine = match self.engine.take() {
             Some(engine) => engine,
-            None => Engine::restore(study.space.dims(), study.settings.clone(), study.chain.clone())
-                .map_err(|e| ApiError::Engine(format!("stored settings are invalid: {e}")))?,
+            None => Engine::restore(
+                study.space.dims(),
+                study.settings.clone(),
+                study.chain.clone(),
+            )
+            .map_err(|e| ApiError::Engine(format!("stored settings are invalid: {e}")))?,
         };
         let before = engine.chain_state().cloned();
         let (engine, value, elapsed) = tokio::task::spawn_blocking(move || {

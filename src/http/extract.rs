@@ -17,14 +17,15 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for Json<T> {
 
     async fn from_request(request: Request, state: &S) -> Result<Self, ApiError> {
         check_json_content_type(&request)?;
-        let bytes = Bytes::from_request(request, state)
-            .await
-            .map_err(|rejection| match rejection.status() {
-                StatusCode::PAYLOAD_TOO_LARGE => ApiError::PayloadTooLarge {
-                    limit: super::BODY_LIMIT,
-                },
-                _ => ApiError::BadRequest(rejection.body_text()),
-            })?;
+        let bytes =
+            Bytes::from_request(request, state)
+                .await
+                .map_err(|rejection| match rejection.status() {
+                    StatusCode::PAYLOAD_TOO_LARGE => ApiError::PayloadTooLarge {
+                        limit: super::BODY_LIMIT,
+                    },
+                    _ => ApiError::BadRequest(rejection.body_text()),
+                })?;
         parse_json(&bytes).map(Json)
     }
 }
@@ -84,8 +85,12 @@ fn json_error(pointer: &str, error: &serde_json::Error) -> ApiError {
                 format!("number{at} is not finite (out of the range of a 64-bit float): {error}"),
             )
         }
-        Category::Syntax | Category::Io => ApiError::MalformedJson(format!("malformed JSON: {error}")),
-        Category::Eof => ApiError::MalformedJson(format!("malformed JSON: unexpected end: {error}")),
+        Category::Syntax | Category::Io => {
+            ApiError::MalformedJson(format!("malformed JSON: {error}"))
+        }
+        Category::Eof => {
+            ApiError::MalformedJson(format!("malformed JSON: unexpected end: {error}"))
+        }
     }
 }
 

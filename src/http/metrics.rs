@@ -75,7 +75,9 @@ impl Metrics {
     /// The exposition text, with the trial counts read from the database.
     pub fn render(&self, trials: &[(TrialState, u64)]) -> String {
         let mut out = String::new();
-        out.push_str("# HELP ubo_http_requests_total HTTP requests by route template, method and status.\n");
+        out.push_str(
+            "# HELP ubo_http_requests_total HTTP requests by route template, method and status.\n",
+        );
         out.push_str("# TYPE ubo_http_requests_total counter\n");
         for ((route, method, status), n) in self.requests.lock().expect("metrics lock").iter() {
             let _ = writeln!(
@@ -115,7 +117,11 @@ fn escape_label(value: &str) -> String {
 }
 
 /// Middleware: counts every request under its route template (`unmatched` for unknown routes).
-pub async fn count_requests(State(state): State<AppState>, request: Request, next: Next) -> Response {
+pub async fn count_requests(
+    State(state): State<AppState>,
+    request: Request,
+    next: Next,
+) -> Response {
     let route = request
         .extensions()
         .get::<MatchedPath>()

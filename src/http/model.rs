@@ -11,7 +11,7 @@ use super::{AppState, service};
 /// Both incumbents: the best observed target (BO's answer) and the observed point with the best
 /// unscented outcome u(x) (UBO's answer), in the user's units.
 #[utoipa::path(
-    get, path = "/v1/studies/{study_id}/best", tag = "model",
+    get, path = "/v1/studies/{study_id}/best", operation_id = "best", tag = "model",
     params(("study_id" = i64, Path, description = "Study id")),
     responses((status = 200, description = "The incumbents; null while nothing is observed",
                body = Best))
@@ -25,7 +25,7 @@ pub async fn best(
 
 /// The model's mean, standard deviation, EI and UEI at given points (for debugging).
 #[utoipa::path(
-    post, path = "/v1/studies/{study_id}/predict", tag = "model",
+    post, path = "/v1/studies/{study_id}/predict", operation_id = "predict", tag = "model",
     params(("study_id" = i64, Path, description = "Study id")),
     request_body = PredictRequest,
     responses(

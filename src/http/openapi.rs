@@ -64,7 +64,12 @@ impl Modify for ProblemResponses {
     fn modify(&self, openapi: &mut Document) {
         for (path, item) in openapi.paths.paths.iter_mut() {
             let has_path_params = path.contains('{');
-            let operations = [&mut item.get, &mut item.post, &mut item.delete, &mut item.put];
+            let operations = [
+                &mut item.get,
+                &mut item.post,
+                &mut item.delete,
+                &mut item.put,
+            ];
             for operation in operations.into_iter().flatten() {
                 add_problems(operation, has_path_params);
             }
@@ -80,7 +85,10 @@ fn add_problems(operation: &mut Operation, has_path_params: bool) {
             .is_some_and(|p| p.len() > usize::from(has_path_params));
     let mut statuses = vec![("405", "Method not allowed on this path")];
     if takes_input || has_path_params {
-        statuses.push(("400", "Malformed request: JSON syntax, path or query parameters"));
+        statuses.push((
+            "400",
+            "Malformed request: JSON syntax, path or query parameters",
+        ));
     }
     if operation.request_body.is_some() {
         statuses.push(("413", "Request body too large"));

@@ -11,7 +11,7 @@ use super::error::ApiError;
 
 /// Liveness and readiness: the database answers.
 #[utoipa::path(
-    get, path = "/healthz", tag = "operations",
+    get, path = "/healthz", operation_id = "healthz", tag = "operations",
     responses((status = 200, description = "The server and its database are up", body = Health))
 )]
 pub async fn healthz(State(state): State<AppState>) -> Result<axum::Json<Health>, ApiError> {
@@ -23,21 +23,24 @@ pub async fn healthz(State(state): State<AppState>) -> Result<axum::Json<Health>
 
 /// Prometheus metrics: requests by route and status, ask latency, trials by state.
 #[utoipa::path(
-    get, path = "/metrics", tag = "operations",
+    get, path = "/metrics", operation_id = "metrics", tag = "operations",
     responses((status = 200, description = "Prometheus text exposition format 0.0.4",
                body = String, content_type = "text/plain; version=0.0.4"))
 )]
 pub async fn metrics(State(state): State<AppState>) -> Result<impl IntoResponse, ApiError> {
     let trials = state.db.trials_by_state().await?;
     Ok((
-        [(header::CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")],
+        [(
+            header::CONTENT_TYPE,
+            "text/plain; version=0.0.4; charset=utf-8",
+        )],
         state.metrics.render(&trials),
     ))
 }
 
 /// This API's OpenAPI 3 document.
 #[utoipa::path(
-    get, path = "/openapi.json", tag = "operations",
+    get, path = "/openapi.json", operation_id = "openapi", tag = "operations",
     responses((status = 200, description = "The OpenAPI document", body = Object))
 )]
 pub async fn openapi() -> impl IntoResponse {

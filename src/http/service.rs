@@ -26,7 +26,11 @@ pub struct Asked {
 }
 
 /// Hands out `count` new trials, or the client's unfinished ones if it holds any.
-pub async fn ask(state: &AppState, study_id: Id, request: wire::AskRequest) -> Result<Asked, ApiError> {
+pub async fn ask(
+    state: &AppState,
+    study_id: Id,
+    request: wire::AskRequest,
+) -> Result<Asked, ApiError> {
     let count = request.count;
     if !(1..=MAX_ASK).contains(&count) {
         return Err(ApiError::invalid(
@@ -227,8 +231,10 @@ pub async fn predict(
     let units = Arc::new(units);
     let run = {
         let units = units.clone();
-        slot.run(&study, move |engine| engine.predict(&data.observations, &units))
-            .await?
+        slot.run(&study, move |engine| {
+            engine.predict(&data.observations, &units)
+        })
+        .await?
     };
     save_refit(state, &study, run.refit.as_ref()).await?;
     let predictions = request

@@ -14,7 +14,7 @@ use super::paging;
 
 /// Create a study.
 #[utoipa::path(
-    post, path = "/v1/studies", tag = "studies",
+    post, path = "/v1/studies", operation_id = "create_study", tag = "studies",
     request_body = StudyCreate,
     responses((status = 201, description = "The study, with its resolved settings", body = Study,
                headers(("Location" = String, description = "The study's URL"))))
@@ -40,7 +40,7 @@ pub async fn create(
 
 /// List studies in creation order.
 #[utoipa::path(
-    get, path = "/v1/studies", tag = "studies",
+    get, path = "/v1/studies", operation_id = "list_studies", tag = "studies",
     params(wire::PageQuery),
     responses((status = 200, description = "One page of studies", body = Page<Study>))
 )]
@@ -63,7 +63,7 @@ pub async fn list(
 
 /// Get a study.
 #[utoipa::path(
-    get, path = "/v1/studies/{study_id}", tag = "studies",
+    get, path = "/v1/studies/{study_id}", operation_id = "get_study", tag = "studies",
     params(("study_id" = i64, Path, description = "Study id")),
     responses((status = 200, description = "The study", body = Study))
 )]
@@ -82,7 +82,7 @@ pub async fn get(
 
 /// A study's progress: trials by state and budget left.
 #[utoipa::path(
-    get, path = "/v1/studies/{study_id}/progress", tag = "studies",
+    get, path = "/v1/studies/{study_id}/progress", operation_id = "get_progress", tag = "studies",
     params(("study_id" = i64, Path, description = "Study id")),
     responses((status = 200, description = "Counts of trials by state", body = Progress))
 )]
@@ -101,7 +101,7 @@ pub async fn progress(
 
 /// Delete a study and all its trials.
 #[utoipa::path(
-    delete, path = "/v1/studies/{study_id}", tag = "studies",
+    delete, path = "/v1/studies/{study_id}", operation_id = "delete_study", tag = "studies",
     params(("study_id" = i64, Path, description = "Study id")),
     responses((status = 204, description = "Deleted"))
 )]

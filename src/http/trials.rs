@@ -22,7 +22,7 @@ use super::{AppState, convert, paging, service};
 /// gets those back instead (`resumed: true`), so retrying an ask is safe. The `Server-Timing`
 /// header reports the engine's share of the time (`engine;dur=<ms>`).
 #[utoipa::path(
-    post, path = "/v1/studies/{study_id}/ask", tag = "trials",
+    post, path = "/v1/studies/{study_id}/ask", operation_id = "ask", tag = "trials",
     params(("study_id" = i64, Path, description = "Study id")),
     request_body = AskRequest,
     responses(
@@ -63,7 +63,7 @@ async fn load_study(state: &AppState, study_id: Id) -> Result<StudyRecord, ApiEr
 /// Telling the outcome a trial already has answers 200 with the trial unchanged; a different
 /// outcome answers 409.
 #[utoipa::path(
-    post, path = "/v1/studies/{study_id}/trials/{trial_id}/tell", tag = "trials",
+    post, path = "/v1/studies/{study_id}/trials/{trial_id}/tell", operation_id = "tell", tag = "trials",
     params(("study_id" = i64, Path, description = "Study id"),
            ("trial_id" = i64, Path, description = "Trial id")),
     request_body = TellRequest,
@@ -99,7 +99,7 @@ pub async fn tell(
 /// Tell without ask: add a finished trial at given parameters, for example an earlier
 /// evaluation. It enters the model like any other; it does not count as asked.
 #[utoipa::path(
-    post, path = "/v1/studies/{study_id}/trials", tag = "trials",
+    post, path = "/v1/studies/{study_id}/trials", operation_id = "import_trial", tag = "trials",
     params(("study_id" = i64, Path, description = "Study id")),
     request_body = ImportRequest,
     responses((status = 201, description = "The imported trial", body = Trial))
@@ -113,12 +113,15 @@ pub async fn import(
     let point = convert::unit_point(&study.space, &request.parameters, "/parameters")?;
     let outcome = convert::outcome(request.outcome, "/outcome")?;
     let trial = state.db.import(study_id, &point, &outcome).await?;
-    Ok((StatusCode::CREATED, axum::Json(convert::trial(&trial, &study))))
+    Ok((
+        StatusCode::CREATED,
+        axum::Json(convert::trial(&trial, &study)),
+    ))
 }
 
 /// List a study's trials in trial order, optionally only those in one state.
 #[utoipa::path(
-    get, path = "/v1/studies/{study_id}/trials", tag = "trials",
+    get, path = "/v1/studies/{study_id}/trials", operation_id = "list_trials", tag = "trials",
     params(("study_id" = i64, Path, description = "Study id"), TrialQuery),
     responses((status = 200, description = "One page of trials", body = Page<Trial>))
 )]
@@ -129,7 +132,10 @@ pub async fn list(
 ) -> Result<axum::Json<Page<Trial>>, ApiError> {
     let (limit, offset) = paging::resolve(query.limit, query.offset)?;
     let study = load_study(&state, study_id).await?;
-    let (trials, total) = state.db.trials(study_id, query.state, limit, offset).await?;
+    let (trials, total) = state
+        .db
+        .trials(study_id, query.state, limit, offset)
+        .await?;
     Ok(axum::Json(Page {
         items: trials.iter().map(|t| convert::trial(t, &study)).collect(),
         total,
@@ -140,7 +146,7 @@ pub async fn list(
 
 /// Get a trial.
 #[utoipa::path(
-    get, path = "/v1/studies/{study_id}/trials/{trial_id}", tag = "trials",
+    get, path = "/v1/studies/{study_id}/trials/{trial_id}", operation_id = "get_trial", tag = "trials",
     params(("study_id" = i64, Path, description = "Study id"),
            ("trial_id" = i64, Path, description = "Trial id")),
     responses((status = 200, description = "The trial", body = Trial))

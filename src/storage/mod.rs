@@ -16,8 +16,8 @@ use std::time::Duration;
 use sqlx::SqlitePool;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 
-pub use studies::{NewStudy, StudyRecord};
 pub use studies::TrialCounts;
+pub use studies::{NewStudy, StudyRecord};
 pub use trials::{AskedTrial, ModelData, TellResult, TrialRecord, state_of};
 
 /// How hard a commit works to survive crashes.

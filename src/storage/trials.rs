@@ -223,7 +223,12 @@ impl Db {
     }
 
     /// Stores a trial told without ask. `point` is in the unit cube.
-    pub async fn import(&self, study_id: Id, point: &[f64], outcome: &Outcome) -> Result<TrialRecord> {
+    pub async fn import(
+        &self,
+        study_id: Id,
+        point: &[f64],
+        outcome: &Outcome,
+    ) -> Result<TrialRecord> {
         let columns = OutcomeColumns::of(outcome);
         let row = sqlx::query_as::<_, TrialRow>(concat!(
             "INSERT INTO trials (study_id, state, origin, point, outcome, quality, contacts, reason,

@@ -82,7 +82,11 @@ impl TestServer {
     }
 
     pub async fn ask(&self, study: Id, body: Value) -> AskResponse {
-        ok(self.post(&format!("/v1/studies/{study}/ask"), &body).await, 200).await
+        ok(
+            self.post(&format!("/v1/studies/{study}/ask"), &body).await,
+            200,
+        )
+        .await
     }
 
     pub async fn tell(&self, study: Id, trial: Id, outcome: Value) -> Trial {
@@ -116,7 +120,10 @@ pub async fn problem(response: reqwest::Response, status: u16) -> Problem {
     assert_eq!(content_type, "application/problem+json", "body: {text}");
     let problem: Problem = serde_json::from_str(&text).expect("a problem body");
     assert_eq!(problem.status, status);
-    assert!(!problem.detail.is_empty() && problem.kind.starts_with("/problems/"), "{text}");
+    assert!(
+        !problem.detail.is_empty() && problem.kind.starts_with("/problems/"),
+        "{text}"
+    );
     problem
 }
 
