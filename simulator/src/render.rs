@@ -412,7 +412,7 @@ pub fn render_scan(sim: &Simulator, s: &Scan, path: &std::path::Path) -> Result<
         }
     }
     // legend: colour bar
-    let bar = legend.margin(60, 60, 10, 30);
+    let bar = legend.margin(60, 200, 10, 30);
     let (w, h) = bar.dim_in_pixel();
     for i in 0..h {
         let t = 1.0 - i as f32 / h as f32;
@@ -428,9 +428,11 @@ pub fn render_scan(sim: &Simulator, s: &Scan, path: &std::path::Path) -> Result<
         ("sans-serif", 14),
     ))?;
     bar.draw(&Text::new("0", (28, h as i32 - 14), ("sans-serif", 14)))?;
-    legend.draw(&Text::new("grey+x:", (5, 900), ("sans-serif", 14)))?;
-    legend.draw(&Text::new("collision", (5, 918), ("sans-serif", 14)))?;
-    legend.draw(&Text::new("white: 0", (5, 945), ("sans-serif", 14)))?;
+    legend.draw(&Text::new("grey + x:", (5, 830), ("sans-serif", 14)))?;
+    legend.draw(&Text::new("collision", (5, 848), ("sans-serif", 14)))?;
+    legend.draw(&Text::new("(darker:", (5, 866), ("sans-serif", 14)))?;
+    legend.draw(&Text::new("more n_j)", (5, 884), ("sans-serif", 14)))?;
+    legend.draw(&Text::new("white: 0", (5, 912), ("sans-serif", 14)))?;
     root.present()
         .map_err(|e| anyhow!("writing {}: {e}", path.display()))?;
     Ok(())

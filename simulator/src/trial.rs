@@ -336,17 +336,27 @@ impl Simulator {
         })
     }
 
-    /// The fixed `dz` of 2-D runs: the retreat with the best quality at `dx = dy = 0`
-    /// (2 mm scan over the z bounds), "the plane where the best grasp should be" (paper Sec. 6.2).
+    /// The fixed `dz` of 2-D runs, "the plane where the best grasp should be" (paper
+    /// Sec. 6.2): the retreat (2 mm steps over the z bounds) whose best quality over a 5 x 5
+    /// grid of `(dx, dy)` across the x-y bounds is highest. (A centred-only scan would put
+    /// the mug's plane beyond its handle, where nothing good is left.)
     pub fn z_2d(&self) -> f64 {
         *self.z2d.get_or_init(|| {
             let b = self.bounds();
+            let _ = self.ows();
+            let lin = |r: [f64; 2], i: usize| r[0] + (r[1] - r[0]) * (i as f64 + 0.5) / 5.0;
             let mut best = (f64::NEG_INFINITY, b.z[0]);
             let mut dz = b.z[0];
             while dz <= b.z[1] {
-                let t = self.trial(Offset::new(0.0, 0.0, dz), 0);
-                if t.quality > best.0 {
-                    best = (t.quality, dz);
+                let mut q = 0.0f64;
+                for i in 0..5 {
+                    for j in 0..5 {
+                        let t = self.trial(Offset::new(lin(b.x, i), lin(b.y, j), dz), 0);
+                        q = q.max(t.quality);
+                    }
+                }
+                if q > best.0 {
+                    best = (q, dz);
                 }
                 dz += 2.0;
             }

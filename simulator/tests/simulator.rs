@@ -172,7 +172,8 @@ fn centred_glass_grasp_is_force_closure() {
     let z = sim.z_2d();
     let b = sim.bounds();
     assert!(z >= b.z[0] && z <= b.z[1]);
-    let o = sim.trial(Offset::new(0.0, 0.0, z), 0);
+    // centred in x and y, retreated 10 mm: clear of the thumb, fingers wrapping the glass
+    let o = sim.trial(Offset::new(0.0, 0.0, 10.0), 0);
     assert!(!o.collision);
     let m = o.measure.clone().unwrap();
     assert!(m.force_closure, "{o:?}");
@@ -263,7 +264,7 @@ fn repeated_trials_are_bit_identical() {
 #[test]
 fn wrench_point_reduction_leaves_the_measure_unchanged() {
     let sim = Simulator::new(ObjectKind::Glass);
-    let o = sim.trial(Offset::new(0.0, 0.0, sim.z_2d()), 0);
+    let o = sim.trial(Offset::new(0.0, 0.0, 10.0), 0);
     let mut wc: Vec<WrenchContact> = o
         .contacts
         .iter()
@@ -342,4 +343,26 @@ fn bounds_follow_the_objects() {
         let past = sim.grasp_geometry(Offset::new(0.0, 0.0, b.z[1] + 2.0));
         assert!(!at.2.is_empty() && past.2.is_empty(), "{kind}");
     }
+}
+
+#[test]
+fn lift_check_holds_a_force_closure_grasp_and_drops_a_loose_one() {
+    let cfg = SimConfig {
+        lift: true,
+        ..SimConfig::default()
+    };
+    let sim = Simulator::with_config(ObjectKind::Glass, cfg);
+    let z = 10.0;
+    let good = sim.trial(Offset::new(0.0, 0.0, z), 0);
+    assert!(good.measure.as_ref().unwrap().force_closure);
+    let l = good.lift.clone().unwrap();
+    assert!(l.held && l.slip_mm < 10.0, "{l:?}");
+    assert!((l.seconds - 1.0).abs() < 1e-3);
+    // no contacts at all: the object falls freely, about g t^2 / 2 = 4.9 m in one second
+    let far = sim.trial(Offset::new(0.0, 0.0, 400.0), 0);
+    let l = far.lift.unwrap();
+    assert!(!l.held && (l.slip_mm - 4905.0).abs() < 150.0, "{l:?}");
+    // the wrench-space quality is reported unchanged next to it
+    let plain = Simulator::new(ObjectKind::Glass).trial(Offset::new(0.0, 0.0, z), 0);
+    assert_eq!(plain.quality, good.quality);
 }
