@@ -43,7 +43,10 @@ pub fn new_study(request: wire::StudyCreate) -> Result<NewStudy, ApiError> {
         .metadata
         .unwrap_or_else(|| serde_json::Value::Object(Default::default()));
     if !metadata.is_object() {
-        return Err(ApiError::invalid("/metadata", "metadata must be a JSON object"));
+        return Err(ApiError::invalid(
+            "/metadata",
+            "metadata must be a JSON object",
+        ));
     }
     let penalty = request.collision_penalty.unwrap_or_default();
     let settings = EngineSettings {

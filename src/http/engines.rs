@@ -5,18 +5,21 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use crate::storage::StudyRecord;
+use crate::storage::{Db, StudyRecord};
 use crate::study::Engine;
 use crate::study::engine::ChainState;
 use crate::wire::Id;
 
 use super::error::ApiError;
+use super::model_cache::{ModelCache, ModelData};
 
-/// The engine of one study; built from the database (settings and saved chain) on first use,
-/// and dropped again if an engine call panics, so that the next call starts from stored state.
+/// The engine of one study and its model data; built from the database (settings, saved chain,
+/// trials) on first use, and dropped again if an engine call fails, so that the next call
+/// starts from stored state.
 #[derive(Default)]
 pub struct EngineSlot {
     engine: Option<Engine>,
+    model: ModelCache,
 }
 
 /// The result of one engine call.
@@ -28,9 +31,29 @@ pub struct EngineRun<R> {
 }
 
 impl EngineSlot {
-    /// Drops the engine, so that the next call rebuilds it from the database.
+    /// Drops the engine and the model data, so that the next call rebuilds them from the
+    /// database.
     pub fn reset(&mut self) {
         self.engine = None;
+        self.model = ModelCache::default();
+    }
+
+    /// The study's model data, brought up to date from the database.
+    pub async fn model(&mut self, db: &Db, study: &StudyRecord) -> Result<&ModelCache, ApiError> {
+        if let Err(e) = self.model.refresh(db, study).await {
+            self.reset();
+            return Err(e.into());
+        }
+        Ok(&self.model)
+    }
+
+    /// [`Self::model`]'s data, ready for the engine.
+    pub async fn model_data(
+        &mut self,
+        db: &Db,
+        study: &StudyRecord,
+    ) -> Result<ModelData, ApiError> {
+        Ok(self.model(db, study).await?.data())
     }
 
     /// Runs `call` on the study's engine on the blocking thread pool.
@@ -57,6 +80,7 @@ impl EngineSlot {
         .await
         .map_err(|e| {
             tracing::error!(study = study.id, error = %e, "engine call failed");
+            self.reset();
             ApiError::Engine(panic_message(e))
         })?;
         let after = engine.chain_state().cloned();

@@ -10,6 +10,7 @@ pub mod error;
 mod extract;
 mod metrics;
 mod model;
+mod model_cache;
 pub mod openapi;
 mod ops;
 mod paging;

@@ -5,7 +5,7 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use crate::storage::{AskedTrial, StudyRecord, TrialCounts};
+use crate::storage::{AskedTrial, StudyRecord};
 use crate::study::engine::{Incumbent, Origin, Suggestion};
 use crate::wire::{self, Id, TrialOrigin};
 
@@ -54,13 +54,10 @@ pub async fn ask(
             });
         }
     }
-    let counts = state.db.counts(study_id).await?;
-    check_budget(&study, &counts, count)?;
-    let data = state
-        .db
-        .model_data(study_id, &study.settings.collision_penalty)
-        .await?;
-    let asked = counts.asked as usize;
+    let model = slot.model(&state.db, &study).await?;
+    check_budget(&study, model.budget_used(), count)?;
+    let asked = model.asked() as usize;
+    let data = model.data();
     let run = slot
         .run(&study, move |engine| {
             engine.suggest(asked, &data.observations, &data.pending, count as usize)
@@ -103,11 +100,11 @@ async fn load(state: &AppState, study_id: Id) -> Result<StudyRecord, ApiError> {
 }
 
 /// Ask may hand out trials while those asked and not abandoned stay within the budget.
-fn check_budget(study: &StudyRecord, counts: &TrialCounts, count: u32) -> Result<(), ApiError> {
+fn check_budget(study: &StudyRecord, used: u64, count: u32) -> Result<(), ApiError> {
     let Some(budget) = study.budget else {
         return Ok(());
     };
-    let left = budget.saturating_sub(counts.asked_not_abandoned);
+    let left = budget.saturating_sub(used);
     if u64::from(count) <= left {
         return Ok(());
     }
@@ -161,10 +158,7 @@ pub async fn best(state: &AppState, study_id: Id) -> Result<wire::Best, ApiError
     let slot = state.engines.slot(study_id);
     let mut slot = slot.lock().await;
     let study = load(state, study_id).await?;
-    let data = state
-        .db
-        .model_data(study_id, &study.settings.collision_penalty)
-        .await?;
+    let data = slot.model_data(&state.db, &study).await?;
     let mut best = wire::Best {
         strategy: convert::strategy(study.settings.strategy),
         observations: data.observations.len() as u64,
@@ -221,10 +215,7 @@ pub async fn predict(
         .enumerate()
         .map(|(i, p)| convert::unit_point(&study.space, p, &format!("/points/{i}")))
         .collect::<Result<Vec<_>, _>>()?;
-    let data = state
-        .db
-        .model_data(study_id, &study.settings.collision_penalty)
-        .await?;
+    let data = slot.model_data(&state.db, &study).await?;
     if data.observations.is_empty() {
         return Err(ApiError::NoObservations(study_id));
     }

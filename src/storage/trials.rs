@@ -1,7 +1,7 @@
 //! Trials: created by ask or import, finished by tell, read back as model data.
 
-use crate::study::engine::{ChainState, Observation};
-use crate::study::{CollisionPenalty, Outcome};
+use crate::study::Outcome;
+use crate::study::engine::ChainState;
 use crate::wire::{Id, TrialOrigin, TrialState};
 
 use super::{Db, Result, StorageError, points, to_json, unsigned};
@@ -27,16 +27,6 @@ pub struct AskedTrial {
     pub origin: TrialOrigin,
     pub design_index: Option<u32>,
     pub point: Vec<f64>,
-}
-
-/// What the engine needs of a study's trials: completed trials in trial order with their model
-/// targets, and the points of pending trials.
-#[derive(Debug, Clone, Default)]
-pub struct ModelData {
-    pub observations: Vec<Observation>,
-    /// The trial of each observation.
-    pub observed_trials: Vec<Id>,
-    pub pending: Vec<Vec<f64>>,
 }
 
 /// The result of telling a trial.
@@ -329,28 +319,24 @@ impl Db {
         records(rows)
     }
 
-    /// The completed trials as observations (in trial order, targets under `penalty`) and the
-    /// points of the pending trials, from one consistent read.
-    pub async fn model_data(&self, study_id: Id, penalty: &CollisionPenalty) -> Result<ModelData> {
+    /// The trials of a study created after trial `after`, and those among `watched` (trials
+    /// that were pending), in trial order: all that can have changed since a look at the
+    /// trials up to `after`.
+    pub async fn trials_changed(
+        &self,
+        study_id: Id,
+        after: Id,
+        watched: &[Id],
+    ) -> Result<Vec<TrialRecord>> {
         let rows = sqlx::query_as::<_, TrialRow>(select_trials!(
-            "WHERE study_id = ? AND state IN ('pending', 'completed') ORDER BY id"
+            "WHERE study_id = ? AND (id > ? OR id IN (SELECT value FROM json_each(?))) ORDER BY id"
         ))
         .bind(study_id)
+        .bind(after)
+        .bind(to_json(&watched))
         .fetch_all(&self.read)
         .await?;
-        let mut data = ModelData::default();
-        for row in rows {
-            let trial = row.into_record()?;
-            match trial.outcome.as_ref().and_then(|o| o.target(penalty)) {
-                Some(y) => {
-                    data.observed_trials.push(trial.id);
-                    data.observations.push(Observation { x: trial.point, y });
-                }
-                None if trial.state == TrialState::Pending => data.pending.push(trial.point),
-                None => {}
-            }
-        }
-        Ok(data)
+        records(rows)
     }
 
     /// The number of trials in each state, over all studies.
