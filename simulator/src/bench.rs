@@ -12,6 +12,8 @@ use std::time::Instant;
 pub struct BenchRow {
     /// Object.
     pub object: ObjectKind,
+    /// `box` (3-D grid) or `plane` (2-D grid at `z_2d`).
+    pub grid: &'static str,
     /// Trials timed.
     pub trials: usize,
     /// Trials that collided at placement.
@@ -39,8 +41,9 @@ fn pct(v: &mut [f64], p: f64) -> f64 {
     v[i]
 }
 
-/// Times `n x n x n` trials over the search box of `kind`.
-pub fn bench_object(kind: ObjectKind, config: &SimConfig, n: usize) -> BenchRow {
+/// Times `n x n x n` trials over the search box of `kind` (`plane = false`), or `n x n`
+/// trials over the x-y bounds at the 2-D plane `z_2d`, where contacts are many (`plane`).
+pub fn bench_object(kind: ObjectKind, config: &SimConfig, n: usize, plane: bool) -> BenchRow {
     let sim = Simulator::with_config(kind, config.clone());
     let t = Instant::now();
     let _ = sim.ows();
@@ -51,10 +54,13 @@ pub fn bench_object(kind: ObjectKind, config: &SimConfig, n: usize) -> BenchRow 
     let mut closed = Vec::new();
     let mut collisions = 0;
     let mut contacts = 0usize;
+    let z2 = sim.z_2d();
+    let nz = if plane { 1 } else { n };
     for i in 0..n {
         for j in 0..n {
-            for k in 0..n {
-                let off = Offset::new(lin(b.x, i), lin(b.y, j), lin(b.z, k));
+            for k in 0..nz {
+                let dz = if plane { z2 } else { lin(b.z, k) };
+                let off = Offset::new(lin(b.x, i), lin(b.y, j), dz);
                 let t = Instant::now();
                 let o = sim.trial(off, 0);
                 let ms = t.elapsed().as_secs_f64() * 1e3;
@@ -72,6 +78,7 @@ pub fn bench_object(kind: ObjectKind, config: &SimConfig, n: usize) -> BenchRow 
     let nclosed = closed.len().max(1);
     BenchRow {
         object: kind,
+        grid: if plane { "plane" } else { "box" },
         trials,
         collisions,
         median_ms: pct(&mut all, 0.5),

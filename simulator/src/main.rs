@@ -91,7 +91,8 @@ enum Cmd {
         #[arg(long, default_value = "map.png")]
         out: std::path::PathBuf,
     },
-    /// Trial cost (median, p95) per object over an n x n x n grid of offsets.
+    /// Trial cost (median, p95) per object over an n x n x n grid of offsets in the search
+    /// box, and over an n x n grid in the 2-D plane.
     Bench {
         #[command(flatten)]
         common: Common,
@@ -159,17 +160,21 @@ fn main() -> Result<()> {
         Cmd::Bench { common, n, only } => {
             let cfg = common.sim(false).config;
             println!(
-                "| object | trials | collisions | median ms | p95 ms | max ms | median ms (closed) | mean contacts | OWS ms |"
+                "| object | grid | trials | collisions | median ms | p95 ms | max ms | median ms (closed) | mean contacts | OWS ms |"
             );
-            println!("|---|---|---|---|---|---|---|---|---|");
-            for kind in ObjectKind::ALL {
+            println!("|---|---|---|---|---|---|---|---|---|---|");
+            for (kind, plane) in ObjectKind::ALL
+                .into_iter()
+                .flat_map(|k| [(k, false), (k, true)])
+            {
                 if only.is_some_and(|o| o != kind) {
                     continue;
                 }
-                let r = grasp_sim::bench::bench_object(kind, &cfg, n);
+                let r = grasp_sim::bench::bench_object(kind, &cfg, n, plane);
                 println!(
-                    "| {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} | {:.0} |",
+                    "| {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} | {:.0} |",
                     r.object,
+                    r.grid,
                     r.trials,
                     r.collisions,
                     r.median_ms,

@@ -364,6 +364,12 @@ impl Simulator {
         })
     }
 
+    /// One trial at a point of the unit cube (see [`Simulator::offset_from_unit`]): the
+    /// call the optimisation client makes for each suggested point.
+    pub fn trial_unit(&self, u: &[f64], seed: u64) -> TrialOutcome {
+        self.trial(self.offset_from_unit(u), seed)
+    }
+
     /// Maps a point of the unit cube (`[0,1]^2` with `z = z_2d`, or `[0,1]^3`) to an offset.
     pub fn offset_from_unit(&self, u: &[f64]) -> Offset {
         let b = self.bounds();

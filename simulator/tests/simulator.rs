@@ -366,3 +366,16 @@ fn lift_check_holds_a_force_closure_grasp_and_drops_a_loose_one() {
     let plain = Simulator::new(ObjectKind::Glass).trial(Offset::new(0.0, 0.0, z), 0);
     assert_eq!(plain.quality, good.quality);
 }
+
+#[test]
+fn unit_cube_maps_onto_the_bounds() {
+    let sim = Simulator::new(ObjectKind::Mug);
+    let b = sim.bounds();
+    let lo = sim.offset_from_unit(&[0.0, 0.0, 0.0]);
+    let hi = sim.offset_from_unit(&[1.0, 1.0, 1.0]);
+    assert_eq!((lo.dx, lo.dy, lo.dz), (b.x[0], b.y[0], b.z[0]));
+    assert_eq!((hi.dx, hi.dy, hi.dz), (b.x[1], b.y[1], b.z[1]));
+    let flat = sim.offset_from_unit(&[0.5, 0.5]);
+    assert_eq!(flat.dz, sim.z_2d());
+    assert_eq!(sim.trial_unit(&[0.5, 0.5], 3), sim.trial(flat, 3));
+}
