@@ -239,6 +239,18 @@ async fn imports_listing_budget_and_delete() {
     assert_eq!((page.total, page.items.len(), page.offset), (6, 2, 1));
     assert!(page.items[0].id < page.items[1].id);
 
+    // The budget given back by the abandoned trial can be asked for once.
+    let last = server.ask(study.id, json!({})).await;
+    assert_eq!(last.trials.len(), 1);
+    let over = problem(
+        server
+            .post(&format!("/v1/studies/{}/ask", study.id), &json!({}))
+            .await,
+        409,
+    )
+    .await;
+    assert!(over.detail.contains("0 left"), "{}", over.detail);
+
     let second = server.create_study(quick_study("second", 2)).await;
     let studies: Page<Study> = ok(server.get("/v1/studies?limit=1&offset=1").await, 200).await;
     assert_eq!(studies.total, 2);

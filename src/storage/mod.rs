@@ -18,7 +18,7 @@ use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, S
 
 pub use studies::TrialCounts;
 pub use studies::{NewStudy, StudyRecord};
-pub use trials::{AskedTrial, TellResult, TrialRecord, state_of};
+pub use trials::{AskedTrial, TellResult, TrialRecord};
 
 /// How hard a commit works to survive crashes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]

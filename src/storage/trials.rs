@@ -111,7 +111,7 @@ impl<'a> OutcomeColumns<'a> {
 }
 
 /// The state a trial with this outcome is in.
-pub fn state_of(outcome: &Outcome) -> TrialState {
+fn state_of(outcome: &Outcome) -> TrialState {
     match outcome {
         Outcome::Quality { .. } | Outcome::Collision { .. } => TrialState::Completed,
         Outcome::Failed { .. } => TrialState::Failed,
