@@ -2,7 +2,7 @@
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
-use grasp_sim::{ConeModel, ObjectKind, Offset, SimConfig, Simulator};
+use grasp_sim::{ConeModel, Measure, ObjectKind, Offset, SimConfig, Simulator};
 
 #[derive(Parser)]
 #[command(
@@ -25,6 +25,9 @@ struct Common {
     /// Bisect the last closing step (iterations).
     #[arg(long)]
     bisect: Option<u32>,
+    /// Reported quality: volume (paper, default) or epsilon (Simox getGraspQuality).
+    #[arg(long, value_enum, default_value = "volume")]
+    measure: Measure,
     /// Additive seeded quality noise (standard deviation; paper 1e-4).
     #[arg(long, default_value_t = 0.0)]
     noise: f64,
@@ -36,6 +39,7 @@ impl Common {
         c.quality.cone = self.cone;
         c.close.bisect = self.bisect;
         c.noise = self.noise;
+        c.measure = self.measure;
         c.lift = lift;
         Simulator::with_config(self.object, c)
     }

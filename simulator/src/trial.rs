@@ -65,6 +65,18 @@ impl std::str::FromStr for Offset {
     }
 }
 
+/// Which number of the wrench-space measure a trial reports as its quality `f`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Measure {
+    /// `vol(GWS) / vol(OWS)`: the Grasp Wrench Volume the paper names (Sec. 4) and
+    /// Simox's `getVolumeGraspMeasure()`. Default.
+    #[default]
+    Volume,
+    /// `minOffset(GWS) / minOffset(OWS)`: what Simox's `getGraspQuality()` returns.
+    Epsilon,
+}
+
 /// Simulator settings.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct SimConfig {
@@ -77,6 +89,8 @@ pub struct SimConfig {
     pub noise: f64,
     /// Run the rapier lift check after closing.
     pub lift: bool,
+    /// The number reported as `quality`.
+    pub measure: Measure,
 }
 
 impl Default for SimConfig {
@@ -86,6 +100,7 @@ impl Default for SimConfig {
             close: CloseParams::default(),
             noise: 0.0,
             lift: false,
+            measure: Measure::Volume,
         }
     }
 }
@@ -131,7 +146,8 @@ pub struct TrialOutcome {
     pub n_j: usize,
     /// The colliding parts.
     pub colliding: Vec<String>,
-    /// The paper's quality `f` (volume measure, plus noise if enabled; 0 for collisions).
+    /// The paper's quality `f` (the configured [`Measure`], volume by default, plus noise if
+    /// enabled; 0 for collisions and degenerate grasps).
     pub quality: f64,
     /// Details of the wrench-space measure (absent for collisions).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -296,7 +312,10 @@ impl Simulator {
             Ok(ows) => grasp_quality(&wc, self.object.lambda(), &self.config.quality, ows),
             Err(e) => GraspQuality::zero(format!("object wrench space: {e}"), 0),
         };
-        let mut f = m.volume;
+        let mut f = match self.config.measure {
+            Measure::Volume => m.volume,
+            Measure::Epsilon => m.epsilon.max(0.0),
+        };
         if self.config.noise > 0.0 {
             let bits = off.dx.to_bits()
                 ^ off.dy.to_bits().rotate_left(21)
