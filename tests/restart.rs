@@ -205,3 +205,32 @@ async fn a_killed_server_loses_nothing_and_continues_the_study() {
     assert_eq!(points, expected);
     second.kill();
 }
+
+#[tokio::test]
+async fn sigterm_shuts_the_server_down_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("ubo.db");
+    let mut server = Binary::start(&db).await;
+    let created: Study = server.post("/v1/studies", study_body("term"), 201).await;
+    let status = Command::new("kill")
+        .args(["-TERM", &server.child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let mut exit = None;
+    for _ in 0..200 {
+        if let Some(code) = server.child.try_wait().unwrap() {
+            exit = Some(code);
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(25)).await;
+    }
+    let exit = exit.expect("ubo did not stop on SIGTERM");
+    assert!(exit.success(), "{exit:?}");
+    // The write-ahead log was checkpointed and the data is all in the database file.
+    assert!(!dir.path().join("ubo.db-wal").exists());
+    let again = Binary::start(&db).await;
+    let study: Study = again.get(&format!("/v1/studies/{}", created.id)).await;
+    assert_eq!(study.name, "term");
+    again.kill();
+}
