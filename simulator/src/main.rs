@@ -158,6 +158,21 @@ fn main() -> Result<()> {
                 s.outcomes.len(),
                 t.elapsed().as_secs_f64()
             );
+            if let Some(best) = s
+                .outcomes
+                .iter()
+                .max_by(|a, b| a.quality.total_cmp(&b.quality))
+            {
+                eprintln!(
+                    "best: dx {:.1} dy {:.1} dz {:.1} quality {:.4}; collisions {} of {}",
+                    best.offset.dx,
+                    best.offset.dy,
+                    best.offset.dz,
+                    best.quality,
+                    s.outcomes.iter().filter(|o| o.collision).count(),
+                    s.outcomes.len()
+                );
+            }
             grasp_sim::render::render_scan(&sim, &s, &out)?;
             eprintln!("wrote {}", out.display());
         }
