@@ -264,6 +264,10 @@ async fn imports_listing_budget_and_delete() {
         .unwrap();
     assert_eq!(deleted.status().as_u16(), 204);
     problem(server.get(&format!("/v1/studies/{}", study.id)).await, 404).await;
+    let gone = server
+        .post(&format!("/v1/studies/{}/ask", study.id), &json!({}))
+        .await;
+    assert_eq!(problem(gone, 404).await.kind, "/problems/study-not-found");
     problem(
         server
             .get(&format!(

@@ -18,8 +18,12 @@ use super::model_cache::{ModelCache, ModelData};
 /// starts from stored state.
 #[derive(Default)]
 pub struct EngineSlot {
+    /// The study's definition; it never changes, except for the chain, which the engine holds.
+    study: Option<Arc<StudyRecord>>,
     engine: Option<Engine>,
     model: ModelCache,
+    /// Set when the study is deleted, for callers that were waiting for the slot.
+    deleted: bool,
 }
 
 /// The result of one engine call.
@@ -34,8 +38,28 @@ impl EngineSlot {
     /// Drops the engine and the model data, so that the next call rebuilds them from the
     /// database.
     pub fn reset(&mut self) {
+        self.study = None;
         self.engine = None;
         self.model = ModelCache::default();
+    }
+
+    /// Marks the study deleted: later calls through this slot find no study.
+    pub fn mark_deleted(&mut self) {
+        self.reset();
+        self.deleted = true;
+    }
+
+    /// The study's definition, read from the database on first use.
+    pub async fn study(&mut self, db: &Db, id: Id) -> Result<Arc<StudyRecord>, ApiError> {
+        if self.deleted {
+            return Err(ApiError::StudyNotFound(id));
+        }
+        if let Some(study) = &self.study {
+            return Ok(study.clone());
+        }
+        let study = Arc::new(db.study(id).await?.ok_or(ApiError::StudyNotFound(id))?);
+        self.study = Some(study.clone());
+        Ok(study)
     }
 
     /// The study's model data, brought up to date from the database.

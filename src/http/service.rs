@@ -41,7 +41,7 @@ pub async fn ask(
     let client_id = convert::client_id(request.client_id)?;
     let slot = state.engines.slot(study_id);
     let mut slot = slot.lock().await;
-    let study = load(state, study_id).await?;
+    let study = slot.study(&state.db, study_id).await?;
     if let Some(client) = &client_id {
         let held = state.db.client_pending(study_id, client).await?;
         if !held.is_empty() {
@@ -89,14 +89,6 @@ pub async fn ask(
         },
         engine_time: Some(run.elapsed),
     })
-}
-
-async fn load(state: &AppState, study_id: Id) -> Result<StudyRecord, ApiError> {
-    state
-        .db
-        .study(study_id)
-        .await?
-        .ok_or(ApiError::StudyNotFound(study_id))
 }
 
 /// Ask may hand out trials while those asked and not abandoned stay within the budget.
@@ -157,7 +149,7 @@ fn asked_trials(
 pub async fn best(state: &AppState, study_id: Id) -> Result<wire::Best, ApiError> {
     let slot = state.engines.slot(study_id);
     let mut slot = slot.lock().await;
-    let study = load(state, study_id).await?;
+    let study = slot.study(&state.db, study_id).await?;
     let data = slot.model_data(&state.db, &study).await?;
     let mut best = wire::Best {
         strategy: convert::strategy(study.settings.strategy),
@@ -208,7 +200,7 @@ pub async fn predict(
     }
     let slot = state.engines.slot(study_id);
     let mut slot = slot.lock().await;
-    let study = load(state, study_id).await?;
+    let study = slot.study(&state.db, study_id).await?;
     let units = request
         .points
         .iter()

@@ -110,8 +110,9 @@ pub async fn delete(
     Path(study_id): Path<Id>,
 ) -> Result<StatusCode, ApiError> {
     let slot = state.engines.slot(study_id);
-    let _serialised = slot.lock().await;
+    let mut slot = slot.lock().await;
     let deleted = state.db.delete_study(study_id).await?;
+    slot.mark_deleted();
     state.engines.forget(study_id);
     if !deleted {
         return Err(ApiError::StudyNotFound(study_id));
