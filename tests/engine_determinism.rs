@@ -36,7 +36,9 @@ fn same_seed_settings_and_observations_give_the_same_bits() {
     let (b, chain_b) = run();
     assert_eq!(a, b);
     assert_eq!(chain_a, chain_b);
-    let other = Engine::new(2, settings(10)).unwrap().suggest(12, &data, &[], 1);
+    let other = Engine::new(2, settings(10))
+        .unwrap()
+        .suggest(12, &data, &[], 1);
     assert_ne!(other[0].x, a[0].x, "another seed gives another suggestion");
 }
 
@@ -70,7 +72,11 @@ fn batches_and_pending_points_are_distinct() {
     all.extend(second.iter().map(|s| s.x.clone()));
     for i in 0..all.len() {
         for j in 0..i {
-            let d: f64 = all[i].iter().zip(&all[j]).map(|(a, b)| (a - b).powi(2)).sum();
+            let d: f64 = all[i]
+                .iter()
+                .zip(&all[j])
+                .map(|(a, b)| (a - b).powi(2))
+                .sum();
             assert!(d.sqrt() > 1e-6, "points {i} and {j} coincide: {:?}", all[i]);
         }
     }
@@ -88,5 +94,8 @@ fn the_initial_design_comes_first_then_the_model() {
     }
     assert_eq!(s[4].origin, Origin::Random);
     let data = observations(4);
-    assert_eq!(engine.suggest(4, &data, &[], 1)[0].origin, Origin::Acquisition);
+    assert_eq!(
+        engine.suggest(4, &data, &[], 1)[0].origin,
+        Origin::Acquisition
+    );
 }

@@ -20,7 +20,13 @@ const NARROW: [(f64, f64); 14] = [
     (0.99, 4.0),
     (0.82, -3.0),
 ];
-const BROAD: [(f64, f64); 5] = [(0.1, 4.0), (0.15, -1.0), (0.08, 2.0), (0.3, -2.0), (0.4, 1.0)];
+const BROAD: [(f64, f64); 5] = [
+    (0.1, 4.0),
+    (0.15, -1.0),
+    (0.08, 2.0),
+    (0.3, -2.0),
+    (0.4, 1.0),
+];
 
 /// sum of weighted Gaussians of width w, each convolved with N(0, noise^2): the expectation of
 /// f(x + eps) in closed form (noise = 0 gives f itself).
@@ -62,12 +68,21 @@ fn the_closed_form_expectation_reproduces_the_reference_optima() {
         (0..=100_000)
             .map(|i| i as f64 / 100_000.0)
             .map(|x| (x, rkhs_expected(x, noise)))
-            .fold((0.0, f64::NEG_INFINITY), |b, p| if p.1 > b.1 { p } else { b })
+            .fold(
+                (0.0, f64::NEG_INFINITY),
+                |b, p| if p.1 > b.1 { p } else { b },
+            )
     };
     let (x, f) = argmax(0.0);
-    assert!((x - 0.8924).abs() < 5e-4 && (f - 5.738).abs() < 2e-3, "{x} {f}");
+    assert!(
+        (x - 0.8924).abs() < 5e-4 && (f - 5.738).abs() < 2e-3,
+        "{x} {f}"
+    );
     let (x, e) = argmax(0.03);
-    assert!((x - 0.0763).abs() < 5e-4 && (e - 4.717).abs() < 2e-3, "{x} {e}");
+    assert!(
+        (x - 0.0763).abs() < 5e-4 && (e - 4.717).abs() < 2e-3,
+        "{x} {e}"
+    );
 }
 
 #[test]
@@ -81,7 +96,13 @@ fn ubo_finds_the_robust_optimum_and_bo_the_narrow_peak() {
     let (e_ubo, e_bo) = (expected(&ubo), expected(&bo));
     eprintln!("UBO incumbents {ubo:.4?}\nBO incumbents {bo:.4?}");
     eprintln!("robust {robust}/20, narrow {narrow}/20, E[f] UBO {e_ubo:.3} BO {e_bo:.3}");
-    assert!(robust >= 16, "UBO within 0.02 of 0.0763 in {robust}/20 runs");
+    assert!(
+        robust >= 16,
+        "UBO within 0.02 of 0.0763 in {robust}/20 runs"
+    );
     assert!(narrow >= 10, "BO in [0.7, 1.0] in {narrow}/20 runs");
-    assert!(e_ubo > e_bo, "mean E[f] under input noise: UBO {e_ubo} vs BO {e_bo}");
+    assert!(
+        e_ubo > e_bo,
+        "mean E[f] under input noise: UBO {e_ubo} vs BO {e_bo}"
+    );
 }

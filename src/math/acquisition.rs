@@ -114,7 +114,12 @@ mod tests {
 
     #[test]
     fn ei_equals_a_numerical_integral_of_the_improvement() {
-        for &(mean, sd, best) in &[(0.3, 0.2, 0.5), (1.0, 0.5, 0.2), (-2.0, 0.1, -1.5), (0.0, 1.0, 0.0)] {
+        for &(mean, sd, best) in &[
+            (0.3, 0.2, 0.5),
+            (1.0, 0.5, 0.2),
+            (-2.0, 0.1, -1.5),
+            (0.0, 1.0, 0.0),
+        ] {
             // Integrate max(0, y - best) N(y; mean, sd) over mean +- 12 sd by Simpson's rule.
             let (a, b, n) = (mean - 12.0 * sd, mean + 12.0 * sd, 20_000);
             let h = (b - a) / n as f64;
@@ -126,7 +131,10 @@ mod tests {
             }
             let numeric = sum * h / 3.0;
             let closed = expected_improvement(mean, sd, best);
-            assert!((closed - numeric).abs() < 1e-8 * (1.0 + numeric), "{closed} vs {numeric}");
+            assert!(
+                (closed - numeric).abs() < 1e-8 * (1.0 + numeric),
+                "{closed} vs {numeric}"
+            );
         }
         assert_eq!(expected_improvement(2.0, 0.0, 1.5), 0.5);
     }

@@ -5,14 +5,21 @@
 //! log p(y | X) = -y^T alpha / 2 - sum_i log L_ii - n log(2 pi) / 2.
 //! Outputs are expected standardised by the caller; the prior mean is zero.
 
-use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
-use faer::{Mat, MatRef, Par, Side};
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt::factor::{cholesky_in_place, cholesky_in_place_scratch};
+use faer::linalg::triangular_solve::{
+    solve_lower_triangular_in_place, solve_upper_triangular_in_place,
+};
+use faer::{Mat, MatRef, Par};
 
 use super::kernel::{Matern52, PairwiseDifferences};
 
 /// Relative jitters tried in turn when the Gram matrix is not numerically positive definite
 /// (duplicate points with tiny observation noise): each is multiplied by the signal variance.
 const JITTERS: [f64; 5] = [0.0, 1e-10, 1e-8, 1e-6, 1e-4];
+
+/// The smallest accepted Cholesky pivot, relative to the signal variance.
+const MIN_PIVOT: f64 = 1e-12;
 
 /// Predictions are computed this many points at a time to bound memory.
 const CHUNK: usize = 256;
@@ -33,17 +40,40 @@ pub struct GaussianProcess {
 #[error("the kernel matrix is not positive definite")]
 pub struct NotPositiveDefinite;
 
-/// The Cholesky factor of `gram`, adding the smallest jitter of [`JITTERS`] that works.
-fn factor(mut gram: Mat<f64>, signal_variance: f64) -> Result<Mat<f64>, NotPositiveDefinite> {
-    let mut added = 0.0;
+/// The Cholesky factor (in the lower triangle) of the symmetric matrix `build()` returns,
+/// adding the smallest jitter of [`JITTERS`] that works; a failed attempt overwrites the matrix,
+/// so each retry builds it afresh. Single-threaded: callers parallelise across particles, and
+/// faer's threads would only add overhead at these sizes.
+fn factor(
+    build: impl Fn() -> Mat<f64>,
+    signal_variance: f64,
+) -> Result<Mat<f64>, NotPositiveDefinite> {
+    let mut scratch: Option<MemBuffer> = None;
     for jitter in JITTERS {
-        let extra = jitter * signal_variance - added;
-        for i in 0..gram.nrows() {
-            gram[(i, i)] += extra;
+        let mut gram = build();
+        let n = gram.nrows();
+        for i in 0..n {
+            gram[(i, i)] += jitter * signal_variance;
         }
-        added += extra;
-        if let Ok(llt) = gram.llt(Side::Lower) {
-            return Ok(llt.L().to_owned());
+        let scratch = scratch.get_or_insert_with(|| {
+            MemBuffer::new(cholesky_in_place_scratch::<f64>(
+                n,
+                Par::Seq,
+                Default::default(),
+            ))
+        });
+        let done = cholesky_in_place(
+            gram.as_mut(),
+            Default::default(),
+            Par::Seq,
+            MemStack::new(scratch),
+            Default::default(),
+        );
+        // A pivot L_ii^2 is the variance left at point i given the points before it; below
+        // MIN_PIVOT * s2 it is rounding noise (a duplicate point without noise), not information.
+        let well_conditioned = (0..n).all(|i| gram[(i, i)].powi(2) >= MIN_PIVOT * signal_variance);
+        if done.is_ok() && well_conditioned {
+            return Ok(gram);
         }
     }
     Err(NotPositiveDefinite)
@@ -53,11 +83,7 @@ fn factor(mut gram: Mat<f64>, signal_variance: f64) -> Result<Mat<f64>, NotPosit
 fn cholesky_solve(chol: &Mat<f64>, y: &[f64]) -> Vec<f64> {
     let mut rhs = Mat::from_fn(y.len(), 1, |i, _| y[i]);
     solve_lower_triangular_in_place(chol.as_ref(), rhs.as_mut(), Par::Seq);
-    faer::linalg::triangular_solve::solve_upper_triangular_in_place(
-        chol.transpose(),
-        rhs.as_mut(),
-        Par::Seq,
-    );
+    solve_upper_triangular_in_place(chol.transpose(), rhs.as_mut(), Par::Seq);
     (0..y.len()).map(|i| rhs[(i, 0)]).collect()
 }
 
@@ -68,8 +94,10 @@ fn condition(
     kernel: &Matern52,
     noise_variance: f64,
 ) -> Result<(Mat<f64>, Vec<f64>, f64), NotPositiveDefinite> {
-    let gram = diffs.gram(kernel, noise_variance);
-    let chol = factor(gram, kernel.signal_variance)?;
+    let chol = factor(
+        || diffs.gram(kernel, noise_variance),
+        kernel.signal_variance,
+    )?;
     let alpha = cholesky_solve(&chol, y);
     let n = y.len() as f64;
     let fit: f64 = y.iter().zip(&alpha).map(|(a, b)| a * b).sum();
@@ -134,15 +162,14 @@ impl GaussianProcess {
         while start < points.nrows() {
             let len = CHUNK.min(points.nrows() - start);
             let block = self.kernel.scale(points.subrows(start, len));
-            let mut cross = self.kernel.cross_scaled(self.x_scaled.as_ref(), block.as_ref());
+            let mut cross = self.kernel.cross_scaled(&self.x_scaled, block.as_ref());
             for j in 0..len {
-                let col = cross.col(j);
-                means[start + j] = (0..col.nrows()).map(|i| col[i] * self.alpha[i]).sum();
+                let col = cross.col_as_slice(j);
+                means[start + j] = col.iter().zip(&self.alpha).map(|(k, a)| k * a).sum();
             }
             solve_lower_triangular_in_place(self.chol.as_ref(), cross.as_mut(), Par::Seq);
             for j in 0..len {
-                let col = cross.col(j);
-                let explained: f64 = (0..col.nrows()).map(|i| col[i] * col[i]).sum();
+                let explained: f64 = cross.col_as_slice(j).iter().map(|v| v * v).sum();
                 variances[start + j] = (s2 - explained).max(1e-12 * s2);
             }
             start += len;
@@ -229,7 +256,7 @@ mod tests {
         let gp = GaussianProcess::fit(x.as_ref(), &y, kernel, 0.0).unwrap();
         let (mu, var) = gp.predict(x.as_ref());
         assert!(mu.iter().chain(&var).all(|v| v.is_finite()));
-        assert!((mu[0] - 1.0).abs() < 1e-3);
+        assert!((mu[0] - 1.0).abs() < 1e-3, "{mu:?} {var:?}");
     }
 
     #[test]

@@ -87,7 +87,8 @@ impl Posterior<'_> {
                 .map(|v| ((v - p.log_length_mean) / p.log_length_sd).powi(2))
                 .sum::<f64>()
             - 0.5 * ((signal[0] - p.log_signal_mean) / p.log_signal_sd).powi(2);
-        log_prior + log_marginal_likelihood(self.diffs, self.y, &kernel_of(theta), self.noise_variance)
+        log_prior
+            + log_marginal_likelihood(self.diffs, self.y, &kernel_of(theta), self.noise_variance)
     }
 }
 
@@ -145,14 +146,24 @@ pub fn maximum_a_posteriori(posterior: &Posterior<'_>, start: &[f64], seed: u64)
     let mut logp = log_density(&theta);
     let mut best = (theta.clone(), logp);
     for _ in 0..30 {
-        logp = slice::sweep(&mut theta, logp, &mut log_density, &widths, settings.max_steps, &mut rng);
+        logp = slice::sweep(
+            &mut theta,
+            logp,
+            &mut log_density,
+            &widths,
+            settings.max_steps,
+            &mut rng,
+        );
         if logp > best.1 {
             best = (theta.clone(), logp);
         }
     }
     let (lo, hi) = posterior.bounds(start.len() - 1);
     let mut batch = |points: &[Vec<f64>]| -> Vec<f64> {
-        points.par_iter().map(|t| posterior.log_density(t)).collect()
+        points
+            .par_iter()
+            .map(|t| posterior.log_density(t))
+            .collect()
     };
     let refined = compass_search(&mut batch, vec![best], &lo, &hi, 0.5, 1e-4, 200);
     refined.into_iter().next().expect("one start").0

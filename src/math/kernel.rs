@@ -19,6 +19,17 @@ impl Matern52 {
         self.signal_variance * (1.0 + r + r * r / 3.0) * (-r).exp()
     }
 
+    /// Replaces each squared scaled distance r^2 in `values` by the kernel value at r, in a loop
+    /// the compiler vectorises (see [`exp_nonpositive`]); this is most of a prediction's cost.
+    pub fn of_squared_distances(&self, values: &mut [f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            return unsafe { matern_profile_avx2(values, self.signal_variance) };
+        }
+        matern_profile(values, self.signal_variance)
+    }
+
     /// k(a, b) for two points.
     pub fn value(&self, a: &[f64], b: &[f64]) -> f64 {
         let r2: f64 = a
@@ -37,25 +48,23 @@ impl Matern52 {
         })
     }
 
-    /// The cross-covariance between pre-scaled rows of `a` (na x d) and `b` (nb x d): na x nb.
-    pub fn cross_scaled(&self, a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Mat<f64> {
+    /// The cross-covariance between pre-scaled rows of `a` (na x d) and `b` (nb x d): na x nb,
+    /// computed a column (one row of `b`) at a time over contiguous slices.
+    pub fn cross_scaled(&self, a: &Mat<f64>, b: MatRef<'_, f64>) -> Mat<f64> {
         let (na, nb, d) = (a.nrows(), b.nrows(), a.ncols());
+        let a_cols: Vec<&[f64]> = (0..d).map(|k| a.col_as_slice(k)).collect();
         let mut out = Mat::<f64>::zeros(na, nb);
-        let mut r2 = vec![0.0; na];
+        let mut row = vec![0.0; d];
         for j in 0..nb {
-            r2.iter_mut().for_each(|v| *v = 0.0);
-            for k in 0..d {
-                let bk = b[(j, k)];
-                let col = a.col(k);
-                for (i, v) in r2.iter_mut().enumerate() {
-                    let t = col[i] - bk;
-                    *v += t * t;
+            row.iter_mut().enumerate().for_each(|(k, v)| *v = b[(j, k)]);
+            let col = out.col_as_slice_mut(j);
+            for (ak, bk) in a_cols.iter().zip(&row) {
+                for (o, x) in col.iter_mut().zip(ak.iter()) {
+                    let t = x - bk;
+                    *o += t * t;
                 }
             }
-            let out_col = out.col_mut(j);
-            for (o, &v) in out_col.iter_mut().zip(&r2) {
-                *o = self.of_distance(v.sqrt());
-            }
+            self.of_squared_distances(col);
         }
         out
     }
@@ -100,11 +109,7 @@ impl PairwiseDifferences {
     /// The Gram matrix k(X, X) + diagonal * I (full, both triangles).
     pub fn gram(&self, kernel: &Matern52, diagonal: f64) -> Mat<f64> {
         let n = self.n;
-        let inv_l2: Vec<f64> = kernel
-            .length_scales
-            .iter()
-            .map(|l| 5.0 / (l * l))
-            .collect();
+        let inv_l2: Vec<f64> = kernel.length_scales.iter().map(|l| 5.0 / (l * l)).collect();
         let pairs = n * n.saturating_sub(1) / 2;
         let mut r2 = vec![0.0; pairs];
         for (dim, w) in self.per_dim.iter().zip(&inv_l2) {
@@ -112,11 +117,12 @@ impl PairwiseDifferences {
                 *acc += v * w;
             }
         }
+        kernel.of_squared_distances(&mut r2);
         let mut gram = Mat::<f64>::zeros(n, n);
         let mut p = 0;
         for i in 0..n {
             for j in 0..i {
-                let k = kernel.of_distance(r2[p].sqrt());
+                let k = r2[p];
                 gram[(i, j)] = k;
                 gram[(j, i)] = k;
                 p += 1;
@@ -125,6 +131,57 @@ impl PairwiseDifferences {
         }
         gram
     }
+}
+
+/// s2 (1 + r + r^2 / 3) exp(-r) with r = sqrt(v), in place.
+#[inline(always)]
+fn matern_profile(values: &mut [f64], signal_variance: f64) {
+    for v in values.iter_mut() {
+        let r = v.sqrt();
+        *v = signal_variance * (1.0 + r + r * r / 3.0) * exp_nonpositive(-r);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn matern_profile_avx2(values: &mut [f64], signal_variance: f64) {
+    matern_profile(values, signal_variance)
+}
+
+/// exp(x) for x <= 0 without a library call, so that loops over it vectorise: x = k ln 2 + r
+/// with |r| <= ln 2 / 2 (Cody-Waite split of ln 2), exp(r) by its Taylor polynomial of degree 13
+/// (truncation below 1e-17 relative), times 2^k built from the exponent bits. Arguments below
+/// -700 give exp(-700) ~ 1e-304, which is zero for every use here. Plain multiplies and adds
+/// (no fused multiply-add), so every code path gives the same bits.
+#[inline(always)]
+pub fn exp_nonpositive(x: f64) -> f64 {
+    const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52: adding it rounds to an integer.
+    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000); // fdlibm's ln2_hi
+    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76); // fdlibm's ln2_lo
+    let x = x.max(-700.0);
+    let t = x * std::f64::consts::LOG2_E + MAGIC;
+    let k = t - MAGIC;
+    let r = (x - k * LN2_HI) - k * LN2_LO;
+    let mut p = 1.0 / 6_227_020_800.0; // 1/13!
+    for c in [
+        1.0 / 479_001_600.0,
+        1.0 / 39_916_800.0,
+        1.0 / 3_628_800.0,
+        1.0 / 362_880.0,
+        1.0 / 40_320.0,
+        1.0 / 5_040.0,
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+        1.0,
+        1.0,
+    ] {
+        p = p * r + c;
+    }
+    let exponent = (t.to_bits() as i64).wrapping_sub(MAGIC.to_bits() as i64) + 1023;
+    p * f64::from_bits((exponent as u64) << 52)
 }
 
 #[cfg(test)]
@@ -149,12 +206,25 @@ mod tests {
     }
 
     #[test]
+    fn fast_exp_is_accurate() {
+        let mut worst: f64 = 0.0;
+        for i in 0..200_000 {
+            let x = -(i as f64) * 7e-4;
+            let rel = (exp_nonpositive(x) - x.exp()).abs() / x.exp();
+            worst = worst.max(rel);
+        }
+        assert!(worst < 1e-15, "worst relative error {worst}");
+        assert_eq!(exp_nonpositive(0.0), 1.0);
+        assert!(exp_nonpositive(-800.0) < 1e-300);
+    }
+
+    #[test]
     fn gram_and_cross_agree_with_pointwise_values() {
         let k = kernel();
         let x = Mat::from_fn(5, 2, |i, j| ((i * 7 + j * 3) % 11) as f64 / 11.0);
         let gram = PairwiseDifferences::new(x.as_ref()).gram(&k, 0.25);
         let xs = k.scale(x.as_ref());
-        let cross = k.cross_scaled(xs.as_ref(), xs.as_ref());
+        let cross = k.cross_scaled(&xs, xs.as_ref());
         for i in 0..5 {
             for j in 0..5 {
                 let a: Vec<f64> = (0..2).map(|c| x[(i, c)]).collect();

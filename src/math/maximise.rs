@@ -78,10 +78,13 @@ pub fn compass_search(
         let values = f(&candidates);
         for (slot, &i) in active.iter().enumerate() {
             let group = &values[slot * 2 * d..(slot + 1) * 2 * d];
-            let (best, &value) = group
-                .iter()
-                .enumerate()
-                .fold((0, &f64::NEG_INFINITY), |acc, (j, v)| if *v > *acc.1 { (j, v) } else { acc });
+            let (best, &value) =
+                group
+                    .iter()
+                    .enumerate()
+                    .fold((0, &f64::NEG_INFINITY), |acc, (j, v)| {
+                        if *v > *acc.1 { (j, v) } else { acc }
+                    });
             let s = &mut state[i];
             if value > s.1 {
                 s.0 = candidates[slot * 2 * d + best].clone();
@@ -142,7 +145,9 @@ pub fn maximise_unit_cube<R: Rng>(
     );
     refined
         .into_iter()
-        .fold((Vec::new(), f64::NEG_INFINITY), |best, (x, v)| if v > best.1 { (x, v) } else { best })
+        .fold((Vec::new(), f64::NEG_INFINITY), |best, (x, v)| {
+            if v > best.1 { (x, v) } else { best }
+        })
 }
 
 #[cfg(test)]
@@ -160,7 +165,11 @@ mod tests {
         let mut rng = seeded_rng(&[42, dims as u64]);
         let x = to_matrix(&latin_hypercube(n, dims, &mut rng), dims);
         let y: Vec<f64> = (0..n)
-            .map(|i| (0..dims).map(|k| (7.0 * x[(i, k)]).sin() * (3.0 * x[(i, k)] + 1.0)).sum())
+            .map(|i| {
+                (0..dims)
+                    .map(|k| (7.0 * x[(i, k)]).sin() * (3.0 * x[(i, k)] + 1.0))
+                    .sum()
+            })
             .collect();
         let particles = [0.12, 0.25]
             .iter()
@@ -206,7 +215,8 @@ mod tests {
         assert!(grid_max > 0.0);
         for seed in 0..5 {
             let mut rng = seeded_rng(&[seed]);
-            let (x, v) = maximise_unit_cube(&mut f, dims, &MaximiserSettings::default(), &[], &mut rng);
+            let (x, v) =
+                maximise_unit_cube(&mut f, dims, &MaximiserSettings::default(), &[], &mut rng);
             assert!(x.iter().all(|c| (0.0..=1.0).contains(c)));
             assert!((v - f(&[x])[0]).abs() <= 1e-12 * v.abs());
             assert!(

@@ -139,7 +139,10 @@ mod tests {
         let (m1, v1) = moments(&s, 1);
         let half_mean = (2.0 / std::f64::consts::PI).sqrt();
         assert!((m0 - half_mean).abs() < 0.03, "mean0 {m0}");
-        assert!((v0 - (1.0 - 2.0 / std::f64::consts::PI)).abs() < 0.03, "var0 {v0}");
+        assert!(
+            (v0 - (1.0 - 2.0 / std::f64::consts::PI)).abs() < 0.03,
+            "var0 {v0}"
+        );
         // x1 | x0 ~ N(2 rho x0, 4 (1 - rho^2)), so E x1 = 2 rho E x0 and
         // Var x1 = 4 (1 - rho^2) + 4 rho^2 Var x0.
         assert!((m1 - 2.0 * rho * half_mean).abs() < 0.06, "mean1 {m1}");

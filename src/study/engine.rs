@@ -98,7 +98,9 @@ pub enum SettingsError {
     Lambda,
     #[error("MCMC needs at least one particle")]
     Particles,
-    #[error("fixed hyperparameters need {dims} positive length-scales and a positive signal variance")]
+    #[error(
+        "fixed hyperparameters need {dims} positive length-scales and a positive signal variance"
+    )]
     FixedHyperparameters { dims: usize },
 }
 
@@ -299,7 +301,11 @@ impl Engine {
 
     /// The mixture's mean, standard deviation, EI and UEI at `points` (raw target scale).
     /// Without observations there is no model and the result is empty.
-    pub fn predict(&mut self, observations: &[Observation], points: &[Vec<f64>]) -> Vec<Prediction> {
+    pub fn predict(
+        &mut self,
+        observations: &[Observation],
+        points: &[Vec<f64>],
+    ) -> Vec<Prediction> {
         if observations.is_empty() || points.is_empty() {
             return Vec::new();
         }
@@ -351,7 +357,9 @@ impl Engine {
             let pts = to_matrix(batch, dims);
             let mut values = match strategy {
                 Strategy::Bo => mixture.expected_improvement(pts.as_ref(), target),
-                Strategy::Ubo => mixture.unscented_expected_improvement(pts.as_ref(), &sigma, target),
+                Strategy::Ubo => {
+                    mixture.unscented_expected_improvement(pts.as_ref(), &sigma, target)
+                }
             };
             for (v, x) in values.iter_mut().zip(batch) {
                 if pending.iter().any(|p| distance(p, x) < MIN_SEPARATION) {
@@ -365,7 +373,12 @@ impl Engine {
             .flatten()
             .map(|inc| inc.x.clone())
             .collect();
-        let mut rng = seeded_rng(&[seed, STREAM_MAXIMISER, index as u64, observations.len() as u64]);
+        let mut rng = seeded_rng(&[
+            seed,
+            STREAM_MAXIMISER,
+            index as u64,
+            observations.len() as u64,
+        ]);
         maximise_unit_cube(&mut acquisition, dims, &maximiser, &extra, &mut rng).0
     }
 
@@ -462,12 +475,24 @@ impl Engine {
                 Some(c) if usable(c, *particles) && c.observations == n => c.particles.clone(),
                 Some(c) if usable(c, *particles) => {
                     let mut chains = c.particles.clone();
-                    advance_chains(posterior, &mut chains, *sweeps, SliceSettings::default(), seed);
+                    advance_chains(
+                        posterior,
+                        &mut chains,
+                        *sweeps,
+                        SliceSettings::default(),
+                        seed,
+                    );
                     chains
                 }
                 _ => {
                     let mut chains = vec![start; *particles];
-                    advance_chains(posterior, &mut chains, *burn_in, SliceSettings::default(), seed);
+                    advance_chains(
+                        posterior,
+                        &mut chains,
+                        *burn_in,
+                        SliceSettings::default(),
+                        seed,
+                    );
                     chains
                 }
             },
@@ -536,5 +561,9 @@ fn argmax(values: &[f64]) -> usize {
 }
 
 fn distance(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(p, q)| (p - q).powi(2)).sum::<f64>().sqrt()
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| (p - q).powi(2))
+        .sum::<f64>()
+        .sqrt()
 }

@@ -1,5 +1,6 @@
 //! Study rules: search spaces, outcomes, settings and the engine that turns them into suggestions.
 
+pub mod bench;
 pub mod engine;
 pub mod outcome;
 pub mod settings;

@@ -19,8 +19,9 @@ pub enum Strategy {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "mode", rename_all = "snake_case")]
 pub enum Hyperparameters {
-    /// Marginalised by slice sampling: `particles` consecutive sweeps form the mixture. The first
-    /// fit runs `burn_in` sweeps; later fits continue the chain for `sweeps` sweeps per new data.
+    /// Marginalised by slice sampling: `particles` independent chains, whose current states form
+    /// the mixture. On the first fit every chain runs `burn_in` sweeps from the prior mean; when
+    /// the data change, every chain continues from its last state for `sweeps` sweeps.
     Mcmc {
         particles: usize,
         burn_in: usize,
@@ -40,7 +41,7 @@ impl Default for Hyperparameters {
         Hyperparameters::Mcmc {
             particles: 10,
             burn_in: 100,
-            sweeps: 10,
+            sweeps: 1,
         }
     }
 }
