@@ -168,3 +168,93 @@ pub fn maximum_a_posteriori(posterior: &Posterior<'_>, start: &[f64], seed: u64)
     let refined = compass_search(&mut batch, vec![best], &lo, &hi, 0.5, 1e-4, 200);
     refined.into_iter().next().expect("one start").0
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::design::latin_hypercube;
+    use crate::math::maximise::to_matrix;
+
+    fn data(n: usize) -> (faer::Mat<f64>, Vec<f64>) {
+        let pts = latin_hypercube(n, 2, &mut seeded_rng(&[77]));
+        let y: Vec<f64> = pts
+            .iter()
+            .map(|p| (5.0 * p[0]).sin() + 0.5 * (3.0 * p[1]).cos())
+            .collect();
+        (to_matrix(&pts, 2), y)
+    }
+
+    fn moments(samples: &[Vec<f64>]) -> Vec<(f64, f64)> {
+        let n = samples.len() as f64;
+        (0..samples[0].len())
+            .map(|k| {
+                let m = samples.iter().map(|s| s[k]).sum::<f64>() / n;
+                let v = samples.iter().map(|s| (s[k] - m).powi(2)).sum::<f64>() / n;
+                (m, v.sqrt())
+            })
+            .collect()
+    }
+
+    /// The engine's update rule (burn in on early data, then one sweep per new observation)
+    /// leaves the chains distributed like a long fresh run on the final data.
+    #[test]
+    fn warm_started_chains_agree_with_a_long_fresh_chain() {
+        let (x, y) = data(25);
+        let noise = 1e-4;
+        let prior = Prior::default();
+        let full = PairwiseDifferences::new(x.as_ref());
+        let posterior = Posterior {
+            diffs: &full,
+            y: &y,
+            noise_variance: noise,
+            prior,
+        };
+        // Long fresh run: 10 chains x 400 sweeps, the first 100 of each discarded.
+        let mut long = Vec::new();
+        let mut chains = vec![prior_mean(2, &prior); 10];
+        advance_chains(&posterior, &mut chains, 100, SliceSettings::default(), 1);
+        for s in 0..300 {
+            advance_chains(
+                &posterior,
+                &mut chains,
+                1,
+                SliceSettings::default(),
+                100 + s,
+            );
+            long.extend(chains.iter().cloned());
+        }
+
+        // Warm start: 100 chains burnt in on the first 20 points, then one sweep per new point.
+        let mut warm = vec![prior_mean(2, &prior); 100];
+        for n in 20..=25 {
+            let diffs = PairwiseDifferences::new(x.subrows(0, n));
+            let p = Posterior {
+                diffs: &diffs,
+                y: &y[..n],
+                noise_variance: noise,
+                prior,
+            };
+            let sweeps = if n == 20 { 100 } else { 1 };
+            advance_chains(&p, &mut warm, sweeps, SliceSettings::default(), n as u64);
+        }
+
+        // 100 nearly independent warm draws: the standard error of their mean is sd / 10, so a
+        // margin of 4 standard errors; their spread within a factor 1.6 of the long run's.
+        for (k, ((m_long, sd_long), (m_warm, sd_warm))) in
+            moments(&long).into_iter().zip(moments(&warm)).enumerate()
+        {
+            assert!(
+                (m_warm - m_long).abs() < 0.4 * sd_long,
+                "theta[{k}]: warm mean {m_warm:.3} vs long {m_long:.3} (sd {sd_long:.3})"
+            );
+            eprintln!(
+                "theta[{k}]: long {m_long:.3} +- {sd_long:.3}, warm {m_warm:.3} +- {sd_warm:.3}"
+            );
+            let ratio = sd_warm / sd_long;
+            assert!(
+                (1.0 / 1.6..1.6).contains(&ratio),
+                "theta[{k}]: sd warm {sd_warm:.3} vs long {sd_long:.3}"
+            );
+        }
+    }
+}
