@@ -6,7 +6,7 @@
 //! Canonical pose (paper Sec. 5): the palm parallel to the searched facet (`+Z` side of the
 //! object), fingers along `+X` wrapping round the object's vertical axis, the thumb towards
 //! the neighbouring top facet (hand `-y` = object `+Y`). The hand's grasp centre
-//! (`x = 45`, `y = -4.3`, on the palm face: between the thumb's and the fingers' first joints,
+//! (`x = 60`, `y = -4.3`, on the palm face: between the thumb's and the fingers' first joints,
 //! mid-way across the chains) sits on the facet plane `z = facet_z` at the object's axis and
 //! mid-height. Offsets are in the object frame: `dx` along `X`, `dy` along `Y` (up), `dz`
 //! retreat along `+Z`.

@@ -187,7 +187,7 @@ impl HandModel {
             radius: 6.0,
             palm_center: Vector::new(32.5, 0.0, -11.0),
             palm_half: Vector::new(32.5, 26.0, 10.0),
-            grasp_center: (45.0, -4.3),
+            grasp_center: (60.0, -4.3),
         }
     }
 
