@@ -239,6 +239,7 @@ fn glass_landscape_is_mirror_symmetric_about_its_axis() {
 fn repeated_trials_are_bit_identical() {
     let cfg = SimConfig {
         noise: 1e-4,
+        lift: true,
         ..SimConfig::default()
     };
     let a = Simulator::with_config(ObjectKind::Bottle, cfg.clone());
