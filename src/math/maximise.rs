@@ -97,8 +97,27 @@ pub fn compass_search(
     state.into_iter().map(|(x, v, _)| (x, v)).collect()
 }
 
+/// Candidate points of a global stage and their values.
+#[derive(Debug, Clone, Default)]
+pub struct GlobalStage {
+    pub points: Vec<Vec<f64>>,
+    pub values: Vec<f64>,
+}
+
+impl GlobalStage {
+    /// Adds `points`, evaluated by `f` in one batch.
+    pub fn extend(&mut self, points: Vec<Vec<f64>>, f: &mut impl FnMut(&[Vec<f64>]) -> Vec<f64>) {
+        if points.is_empty() {
+            return;
+        }
+        self.values.extend(f(&points));
+        self.points.extend(points);
+    }
+}
+
 /// Maximises `f` over [0, 1]^dims. `f` maps a batch of points (rows) to values. `extra` points
-/// (for example the previous maximiser) join the global stage. Returns the best point and value.
+/// (for example the incumbents) join a Latin hypercube of `global_per_dim * dims` points in the
+/// global stage. Returns the best point and value.
 pub fn maximise_unit_cube<R: Rng>(
     f: &mut impl FnMut(&[Vec<f64>]) -> Vec<f64>,
     dims: usize,
@@ -106,15 +125,25 @@ pub fn maximise_unit_cube<R: Rng>(
     extra: &[Vec<f64>],
     rng: &mut R,
 ) -> (Vec<f64>, f64) {
-    let n = settings.global_per_dim * dims;
-    let mut global = latin_hypercube(n, dims, rng);
+    let mut global = latin_hypercube(settings.global_per_dim * dims, dims, rng);
     global.extend(extra.iter().cloned());
-    let values = f(&global);
+    let mut stage = GlobalStage::default();
+    stage.extend(global, f);
+    refine(f, stage, dims, settings)
+}
 
-    let mut order: Vec<usize> = (0..global.len()).collect();
+/// The local stage: compass search from the best distinct points of `stage`.
+pub fn refine(
+    f: &mut impl FnMut(&[Vec<f64>]) -> Vec<f64>,
+    stage: GlobalStage,
+    dims: usize,
+    settings: &MaximiserSettings,
+) -> (Vec<f64>, f64) {
+    let GlobalStage { points, values } = stage;
+    let mut order: Vec<usize> = (0..points.len()).collect();
     order.sort_by(|&a, &b| values[b].total_cmp(&values[a]).then(a.cmp(&b)));
     // Distinct starts: skip points closer than the global spacing to a chosen one.
-    let spacing = (n as f64).powf(-1.0 / dims as f64);
+    let spacing = (points.len().max(1) as f64).powf(-1.0 / dims as f64);
     let mut starts: Vec<(Vec<f64>, f64)> = Vec::new();
     for &i in &order {
         if starts.len() == settings.local_starts {
@@ -122,14 +151,14 @@ pub fn maximise_unit_cube<R: Rng>(
         }
         let far = starts.iter().all(|(s, _)| {
             s.iter()
-                .zip(&global[i])
+                .zip(&points[i])
                 .map(|(a, b)| (a - b).powi(2))
                 .sum::<f64>()
                 .sqrt()
                 > spacing
         });
         if far {
-            starts.push((global[i].clone(), values[i]));
+            starts.push((points[i].clone(), values[i]));
         }
     }
     let lower = vec![0.0; dims];
@@ -223,6 +252,42 @@ mod tests {
                 v >= grid_max * (1.0 - 1e-3),
                 "dims {dims} seed {seed}: maximiser {v} < dense grid {grid_max}"
             );
+        }
+    }
+
+    /// The engine's UEI global stage: the sigma lattice topped up with a Latin hypercube.
+    #[test]
+    fn the_lattice_stage_finds_the_dense_grid_maximum_of_uei() {
+        for dims in [1, 2] {
+            let (mix, best) = mixture(dims);
+            let sigma = SigmaPoints::new(&vec![0.03; dims], 1.0);
+            let mut f = |pts: &[Vec<f64>]| {
+                mix.unscented_expected_improvement(to_matrix(pts, dims).as_ref(), &sigma, best)
+            };
+            let grid_max = f(&grid(dims, if dims == 1 { 20_001 } else { 201 }))
+                .into_iter()
+                .fold(f64::NEG_INFINITY, f64::max);
+            for seed in 0..5 {
+                let mut rng = seeded_rng(&[seed]);
+                let budget = 500 * dims;
+                let mut stage = crate::math::lattice::unscented_lattice_stage(
+                    &mix,
+                    &sigma,
+                    best,
+                    budget * sigma.len(),
+                    &mut rng,
+                )
+                .expect("the lattice fits");
+                let top_up =
+                    latin_hypercube(budget.saturating_sub(stage.points.len()), dims, &mut rng);
+                stage.extend(top_up, &mut f);
+                let (x, v) = refine(&mut f, stage, dims, &MaximiserSettings::default());
+                assert!((v - f(&[x])[0]).abs() <= 1e-12 * v.abs());
+                assert!(
+                    v >= grid_max * (1.0 - 1e-3),
+                    "dims {dims} seed {seed}: {v} < {grid_max}"
+                );
+            }
         }
     }
 

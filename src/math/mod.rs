@@ -7,6 +7,7 @@ pub mod design;
 pub mod gp;
 pub mod hyperparameters;
 pub mod kernel;
+pub mod lattice;
 pub mod maximise;
 pub mod mixture;
 pub mod normal;

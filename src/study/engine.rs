@@ -14,7 +14,8 @@ use crate::math::hyperparameters::{
     Posterior, Prior, SliceSettings, advance_chains, kernel_of, maximum_a_posteriori, prior_mean,
 };
 use crate::math::kernel::PairwiseDifferences;
-use crate::math::maximise::{MaximiserSettings, maximise_unit_cube, to_matrix};
+use crate::math::lattice::unscented_lattice_stage;
+use crate::math::maximise::{MaximiserSettings, refine, to_matrix};
 use crate::math::mixture::Mixture;
 use crate::math::{mix_seed, seeded_rng};
 
@@ -353,6 +354,7 @@ impl Engine {
             fantasised = fitted.with_fantasies(pending);
             &fantasised
         };
+        let excluded = |x: &[f64]| pending.iter().any(|p| distance(p, x) < MIN_SEPARATION);
         let mut acquisition = |batch: &[Vec<f64>]| -> Vec<f64> {
             let pts = to_matrix(batch, dims);
             let mut values = match strategy {
@@ -362,24 +364,44 @@ impl Engine {
                 }
             };
             for (v, x) in values.iter_mut().zip(batch) {
-                if pending.iter().any(|p| distance(p, x) < MIN_SEPARATION) {
+                if excluded(x) {
                     *v = f64::NEG_INFINITY;
                 }
             }
             values
         };
-        let extra: Vec<Vec<f64>> = [&fitted.incumbents.observed, &fitted.incumbents.unscented]
-            .into_iter()
-            .flatten()
-            .map(|inc| inc.x.clone())
-            .collect();
         let mut rng = seeded_rng(&[
             seed,
             STREAM_MAXIMISER,
             index as u64,
             observations.len() as u64,
         ]);
-        maximise_unit_cube(&mut acquisition, dims, &maximiser, &extra, &mut rng).0
+
+        // Global stage: for UEI, first the sigma-point lattice (shared EI evaluations), topped up
+        // with Latin hypercube points to the full budget; then the incumbents.
+        let budget = maximiser.global_per_dim * dims;
+        let mut stage = match strategy {
+            Strategy::Ubo => {
+                unscented_lattice_stage(mixture, &sigma, target, budget * sigma.len(), &mut rng)
+            }
+            Strategy::Bo => None,
+        }
+        .unwrap_or_default();
+        for (v, x) in stage.values.iter_mut().zip(&stage.points) {
+            if excluded(x) {
+                *v = f64::NEG_INFINITY;
+            }
+        }
+        let top_up = budget.saturating_sub(stage.points.len());
+        let mut more = latin_hypercube(top_up, dims, &mut rng);
+        more.extend(
+            [&fitted.incumbents.observed, &fitted.incumbents.unscented]
+                .into_iter()
+                .flatten()
+                .map(|inc| inc.x.clone()),
+        );
+        stage.extend(more, &mut acquisition);
+        refine(&mut acquisition, stage, dims, &maximiser).0
     }
 
     /// The model for `observations`, refitted only when they changed.

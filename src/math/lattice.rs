@@ -1,0 +1,165 @@
+//! Sharing expected-improvement evaluations between the sigma points of many candidates.
+//!
+//! On a lattice whose spacing along axis i equals the sigma-point offset h_i = sqrt(d + k) sd_i,
+//! every sigma point of a node is itself a node (its axis neighbour). EI evaluated once on the
+//! lattice plus a one-node margin therefore gives UEI at every interior node: about one EI
+//! evaluation per UEI value instead of 2d + 1 (paper eq. 7 is unchanged, only shared).
+
+use rand::{Rng, RngExt};
+
+use super::acquisition::SigmaPoints;
+use super::maximise::{GlobalStage, to_matrix};
+use super::mixture::Mixture;
+
+/// A global stage of UEI values at the nodes of a fresh sigma lattice, if one fits in
+/// `max_evaluations` EI evaluations.
+pub fn unscented_lattice_stage<R: Rng>(
+    mixture: &Mixture,
+    sigma: &SigmaPoints,
+    incumbent: f64,
+    max_evaluations: usize,
+    rng: &mut R,
+) -> Option<GlobalStage> {
+    let lattice = SigmaLattice::new(sigma, max_evaluations, rng)?;
+    let dims = sigma.offsets()[0].len();
+    let pts = to_matrix(&lattice.evaluation_points(), dims);
+    let ei = mixture.expected_improvement(pts.as_ref(), incumbent);
+    let (points, values) = lattice.unscented(sigma, &ei);
+    Some(GlobalStage { points, values })
+}
+
+/// A randomly shifted lattice covering [0, 1]^d with the sigma points' spacing.
+#[derive(Debug, Clone)]
+pub struct SigmaLattice {
+    origin: Vec<f64>,
+    steps: Vec<f64>,
+    /// Interior nodes per axis (inside the unit cube).
+    counts: Vec<usize>,
+}
+
+impl SigmaLattice {
+    /// The lattice for these sigma points, or None when an axis has no input noise or when
+    /// evaluating the lattice with its margin would take more than `max_evaluations` EIs.
+    pub fn new<R: Rng>(sigma: &SigmaPoints, max_evaluations: usize, rng: &mut R) -> Option<Self> {
+        let d = sigma.offsets()[0].len();
+        let steps: Vec<f64> = (0..d).map(|i| sigma.offsets()[1 + i][i]).collect();
+        if steps.iter().any(|h| h.is_nan() || *h <= 1e-9) {
+            return None;
+        }
+        let origin: Vec<f64> = steps.iter().map(|h| h * rng.random::<f64>()).collect();
+        let counts: Vec<usize> = origin
+            .iter()
+            .zip(&steps)
+            .map(|(o, h)| ((1.0 - o) / h).floor() as usize + 1)
+            .collect();
+        let total = counts
+            .iter()
+            .try_fold(1usize, |acc, c| acc.checked_mul(c + 2))?;
+        (total <= max_evaluations).then_some(Self {
+            origin,
+            steps,
+            counts,
+        })
+    }
+
+    /// Number of interior nodes.
+    pub fn len(&self) -> usize {
+        self.counts.iter().product()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    fn extended(&self) -> Vec<usize> {
+        self.counts.iter().map(|c| c + 2).collect()
+    }
+
+    /// Node of the extended lattice (one margin layer each side) at a flat index.
+    fn node(&self, mut flat: usize, extended: &[usize]) -> Vec<f64> {
+        extended
+            .iter()
+            .enumerate()
+            .map(|(i, &e)| {
+                let m = flat % e;
+                flat /= e;
+                self.origin[i] + (m as f64 - 1.0) * self.steps[i]
+            })
+            .collect()
+    }
+
+    /// The points at which EI is needed: the interior nodes and their margin.
+    pub fn evaluation_points(&self) -> Vec<Vec<f64>> {
+        let extended = self.extended();
+        let total: usize = extended.iter().product();
+        (0..total).map(|f| self.node(f, &extended)).collect()
+    }
+
+    /// The interior nodes with their UEI, given EI at [`Self::evaluation_points`].
+    pub fn unscented(&self, sigma: &SigmaPoints, ei: &[f64]) -> (Vec<Vec<f64>>, Vec<f64>) {
+        let d = self.counts.len();
+        let extended = self.extended();
+        let strides: Vec<usize> = (0..d).map(|i| extended[..i].iter().product()).collect();
+        let w = sigma.weights();
+        let mut nodes = Vec::with_capacity(self.len());
+        let mut values = Vec::with_capacity(self.len());
+        for mut inner in 0..self.len() {
+            let mut flat = 0;
+            for (count, stride) in self.counts.iter().zip(&strides) {
+                flat += (inner % count + 1) * stride;
+                inner /= count;
+            }
+            let mut u = w[0] * ei[flat];
+            for (i, stride) in strides.iter().enumerate() {
+                u += w[1 + i] * ei[flat + stride] + w[1 + d + i] * ei[flat - stride];
+            }
+            nodes.push(self.node(flat, &extended));
+            values.push(u);
+        }
+        (nodes, values)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::seeded_rng;
+
+    /// Lattice UEI equals the sigma-point average computed point by point.
+    #[test]
+    fn lattice_uei_equals_direct_uei() {
+        let sigma = SigmaPoints::new(&[0.05, 0.08], 1.0);
+        let lattice = SigmaLattice::new(&sigma, 10_000, &mut seeded_rng(&[1])).unwrap();
+        let f = |x: &[f64]| (3.0 * x[0]).sin() + x[1] * x[1] - 0.3 * x[0] * x[1];
+        let ei: Vec<f64> = lattice.evaluation_points().iter().map(|p| f(p)).collect();
+        let (nodes, values) = lattice.unscented(&sigma, &ei);
+        assert_eq!(nodes.len(), lattice.len());
+        assert!(nodes.iter().flatten().all(|c| (0.0..=1.0).contains(c)));
+        for (node, v) in nodes.iter().zip(&values) {
+            let direct: f64 = sigma
+                .offsets()
+                .iter()
+                .zip(sigma.weights())
+                .map(|(o, w)| w * f(&[node[0] + o[0], node[1] + o[1]]))
+                .sum();
+            assert!((direct - v).abs() < 1e-12, "{direct} vs {v}");
+        }
+        // The nodes cover the cube: every point has a node within one step on every axis.
+        let mut rng = seeded_rng(&[3]);
+        for _ in 0..200 {
+            let x = [rng.random::<f64>(), rng.random::<f64>()];
+            assert!(nodes.iter().any(|n| {
+                (n[0] - x[0]).abs() <= lattice.steps[0] && (n[1] - x[1]).abs() <= lattice.steps[1]
+            }));
+        }
+    }
+
+    #[test]
+    fn no_lattice_without_noise_or_beyond_the_budget() {
+        let mut rng = seeded_rng(&[2]);
+        assert!(
+            SigmaLattice::new(&SigmaPoints::new(&[0.03, 0.0], 1.0), 1 << 20, &mut rng).is_none()
+        );
+        assert!(SigmaLattice::new(&SigmaPoints::new(&[0.001; 3], 1.0), 10_000, &mut rng).is_none());
+    }
+}
