@@ -4,6 +4,7 @@ use axum::extract::State;
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::IntoResponse;
 
+use crate::storage::{StudyRecord, TrialCounts};
 use crate::wire::{self, Id, Page, Progress, Study, StudyCreate};
 
 use super::AppState;
@@ -71,12 +72,7 @@ pub async fn get(
     State(state): State<AppState>,
     Path(study_id): Path<Id>,
 ) -> Result<axum::Json<Study>, ApiError> {
-    let record = state
-        .db
-        .study(study_id)
-        .await?
-        .ok_or(ApiError::StudyNotFound(study_id))?;
-    let counts = state.db.counts(study_id).await?;
+    let (record, counts) = study_and_counts(&state, study_id).await?;
     Ok(axum::Json(convert::study(&record, &counts)))
 }
 
@@ -90,12 +86,7 @@ pub async fn progress(
     State(state): State<AppState>,
     Path(study_id): Path<Id>,
 ) -> Result<axum::Json<Progress>, ApiError> {
-    let record = state
-        .db
-        .study(study_id)
-        .await?
-        .ok_or(ApiError::StudyNotFound(study_id))?;
-    let counts = state.db.counts(study_id).await?;
+    let (record, counts) = study_and_counts(&state, study_id).await?;
     Ok(axum::Json(convert::progress(&record, &counts)))
 }
 
@@ -119,4 +110,18 @@ pub async fn delete(
     }
     tracing::info!(study = study_id, "study deleted");
     Ok(StatusCode::NO_CONTENT)
+}
+
+/// A study and its trial counts, or 404.
+async fn study_and_counts(
+    state: &AppState,
+    study_id: Id,
+) -> Result<(StudyRecord, TrialCounts), ApiError> {
+    let record = state
+        .db
+        .study(study_id)
+        .await?
+        .ok_or(ApiError::StudyNotFound(study_id))?;
+    let counts = state.db.counts(study_id).await?;
+    Ok((record, counts))
 }

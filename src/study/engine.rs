@@ -493,31 +493,25 @@ impl Engine {
                 particles,
                 burn_in,
                 sweeps,
-            } => match &self.chain {
-                Some(c) if usable(c, *particles) && c.observations == n => c.particles.clone(),
-                Some(c) if usable(c, *particles) => {
-                    let mut chains = c.particles.clone();
+            } => {
+                let (mut chains, sweeps) = match &self.chain {
+                    Some(c) if usable(c, *particles) && c.observations == n => {
+                        (c.particles.clone(), 0)
+                    }
+                    Some(c) if usable(c, *particles) => (c.particles.clone(), *sweeps),
+                    _ => (vec![start; *particles], *burn_in),
+                };
+                if sweeps > 0 {
                     advance_chains(
                         posterior,
                         &mut chains,
-                        *sweeps,
+                        sweeps,
                         SliceSettings::default(),
                         seed,
                     );
-                    chains
                 }
-                _ => {
-                    let mut chains = vec![start; *particles];
-                    advance_chains(
-                        posterior,
-                        &mut chains,
-                        *burn_in,
-                        SliceSettings::default(),
-                        seed,
-                    );
-                    chains
-                }
-            },
+                chains
+            }
             Hyperparameters::Map => match &self.chain {
                 Some(c) if usable(c, 1) && c.observations == n => c.particles.clone(),
                 other => {
