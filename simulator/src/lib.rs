@@ -20,6 +20,7 @@
 pub mod bench;
 pub mod hand;
 pub mod objects;
+pub mod optimize;
 pub mod quality;
 pub mod render;
 pub mod rng;

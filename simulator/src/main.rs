@@ -1,4 +1,4 @@
-//! `grasp-sim` command line: trial, render, scan, bench, bounds.
+//! `grasp-sim` command line: trial, render, scan, bench, bounds, optimize.
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -112,6 +112,9 @@ enum Cmd {
         #[command(flatten)]
         common: Common,
     },
+    /// Optimises a grasp on a ubo server over HTTP (ask, simulate, tell), with Monte Carlo
+    /// estimates of the incumbent's true quality; writes one CSV row per iteration.
+    Optimize(grasp_sim::optimize::Args),
 }
 
 fn main() -> Result<()> {
@@ -217,6 +220,29 @@ fn main() -> Result<()> {
                         "L": sim.object.l_max, "center": sim.object.center})
                 );
             }
+        }
+        Cmd::Optimize(args) => {
+            let s = grasp_sim::optimize::run(&args)?;
+            match (&s.incumbent, s.mc) {
+                (Some(i), Some(mc)) => {
+                    let params: Vec<String> = i
+                        .parameters
+                        .iter()
+                        .map(|(k, v)| format!("{k} {v:.2}"))
+                        .collect();
+                    println!(
+                        "study {}: incumbent trial {} ({} mm), value {:.4}; MC true quality {:.4} +- {:.4}",
+                        s.study_id,
+                        i.trial_id,
+                        params.join(", "),
+                        i.value,
+                        mc.mean,
+                        mc.std
+                    );
+                }
+                _ => println!("study {}: no incumbent", s.study_id),
+            }
+            eprintln!("wrote {}", s.out.display());
         }
     }
     Ok(())
