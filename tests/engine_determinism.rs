@@ -99,3 +99,34 @@ fn the_initial_design_comes_first_then_the_model() {
         Origin::Acquisition
     );
 }
+
+#[test]
+fn map_and_fixed_hyperparameters_suggest_from_the_model() {
+    use ubo::study::Hyperparameters;
+    use ubo::study::engine::Origin;
+    let data = observations(10);
+    for mode in [
+        Hyperparameters::Map,
+        Hyperparameters::Fixed {
+            length_scales: vec![0.3, 0.3],
+            signal_variance: 1.0,
+        },
+    ] {
+        let mut s = settings(4);
+        s.hyperparameters = mode.clone();
+        let mut engine = Engine::new(2, s.clone()).unwrap();
+        let first = engine.suggest(10, &data, &[], 1).remove(0);
+        assert_eq!(first.origin, Origin::Acquisition);
+        assert!(first.x.iter().all(|c| (0.0..=1.0).contains(c)));
+        assert_eq!(
+            engine.chain_state().map(|c| c.particles.len()).unwrap_or(1),
+            1,
+            "{mode:?}"
+        );
+        let again = Engine::new(2, s)
+            .unwrap()
+            .suggest(10, &data, &[], 1)
+            .remove(0);
+        assert_eq!(first, again, "{mode:?} is deterministic");
+    }
+}

@@ -195,6 +195,36 @@ mod tests {
             .collect()
     }
 
+    /// The MAP estimate is at least as probable as 99 % of the posterior's own samples.
+    #[test]
+    fn the_map_estimate_is_a_mode() {
+        let (x, y) = data(25);
+        let diffs = PairwiseDifferences::new(x.as_ref());
+        let posterior = Posterior {
+            diffs: &diffs,
+            y: &y,
+            noise_variance: 1e-4,
+            prior: Prior::default(),
+        };
+        let start = prior_mean(2, &posterior.prior);
+        let map = maximum_a_posteriori(&posterior, &start, 5);
+        let map_logp = posterior.log_density(&map);
+        let mut chains = vec![start; 10];
+        advance_chains(&posterior, &mut chains, 50, SliceSettings::default(), 6);
+        let mut logps = Vec::new();
+        for s in 0..50 {
+            advance_chains(&posterior, &mut chains, 1, SliceSettings::default(), 60 + s);
+            logps.extend(chains.iter().map(|t| posterior.log_density(t)));
+        }
+        logps.sort_by(f64::total_cmp);
+        let q99 = logps[logps.len() * 99 / 100];
+        assert!(
+            map_logp >= q99,
+            "MAP log density {map_logp} below the samples' 99th percentile {q99}"
+        );
+        assert!(map_logp > posterior.log_density(&prior_mean(2, &posterior.prior)));
+    }
+
     /// The engine's update rule (burn in on early data, then one sweep per new observation)
     /// leaves the chains distributed like a long fresh run on the final data.
     #[test]
