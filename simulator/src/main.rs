@@ -14,6 +14,20 @@ struct Cli {
     cmd: Cmd,
 }
 
+/// One trial's pose and options.
+#[derive(clap::Args, Clone)]
+struct TrialArgs {
+    /// dx,dy[,dz] in mm (object frame; dz = retreat from the facet).
+    #[arg(long, allow_hyphen_values = true, default_value = "0,0,0")]
+    offset: Offset,
+    /// Seed of the optional noise.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Run the rapier lift check after closing.
+    #[arg(long)]
+    lift: bool,
+}
+
 #[derive(clap::Args, Clone)]
 struct Common {
     /// Object: glass, bottle or mug.
@@ -51,29 +65,15 @@ enum Cmd {
     Trial {
         #[command(flatten)]
         common: Common,
-        /// dx,dy[,dz] in mm (object frame; dz = retreat from the facet).
-        #[arg(long, allow_hyphen_values = true, default_value = "0,0,0")]
-        offset: Offset,
-        /// Seed of the optional noise.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Run the rapier lift check after closing.
-        #[arg(long)]
-        lift: bool,
+        #[command(flatten)]
+        trial: TrialArgs,
     },
     /// Draws a trial's grasp in three orthographic views (PNG).
     Render {
         #[command(flatten)]
         common: Common,
-        /// dx,dy[,dz] in mm.
-        #[arg(long, allow_hyphen_values = true, default_value = "0,0,0")]
-        offset: Offset,
-        /// Seed of the optional noise.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Run the rapier lift check too.
-        #[arg(long)]
-        lift: bool,
+        #[command(flatten)]
+        trial: TrialArgs,
         /// Output PNG.
         #[arg(long, default_value = "grasp.png")]
         out: std::path::PathBuf,
@@ -120,27 +120,16 @@ enum Cmd {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.cmd {
-        Cmd::Trial {
-            common,
-            offset,
-            seed,
-            lift,
-        } => {
-            let sim = common.sim(lift);
+        Cmd::Trial { common, trial } => {
+            let sim = common.sim(trial.lift);
             let t = std::time::Instant::now();
-            let out = sim.trial(offset, seed);
+            let out = sim.trial(trial.offset, trial.seed);
             eprintln!("trial took {:.2} ms", t.elapsed().as_secs_f64() * 1e3);
             println!("{}", serde_json::to_string_pretty(&out)?);
         }
-        Cmd::Render {
-            common,
-            offset,
-            seed,
-            lift,
-            out,
-        } => {
-            let sim = common.sim(lift);
-            let o = sim.trial(offset, seed);
+        Cmd::Render { common, trial, out } => {
+            let sim = common.sim(trial.lift);
+            let o = sim.trial(trial.offset, trial.seed);
             grasp_sim::render::render_grasp(&sim, &o, &out)?;
             println!("{}", serde_json::to_string(&o)?);
             eprintln!("wrote {}", out.display());
