@@ -1,5 +1,5 @@
 //! Ad-hoc timing of a few trials and of Qhull options on their wrench points.
-use grasp_sim::quality::{QualityParams, WrenchContact, hull6_with, reduce_exact, wrench_points};
+use grasp_sim::quality::{QualityParams, hull6_with, reduce_exact, wrench_points};
 use grasp_sim::{ObjectKind, Offset, Simulator};
 fn main() {
     let sim = Simulator::new(ObjectKind::Glass);
@@ -20,14 +20,7 @@ fn main() {
             o.contacts.len(),
             o.quality
         );
-        let wc: Vec<WrenchContact> = o
-            .contacts
-            .iter()
-            .map(|c| WrenchContact {
-                p: std::array::from_fn(|k| c.point[k] - sim.object.center[k]),
-                n: c.normal,
-            })
-            .collect();
+        let wc = sim.wrench_contacts(&o.contacts);
         let pts = reduce_exact(&wrench_points(
             &wc,
             sim.object.lambda(),

@@ -183,6 +183,18 @@ pub struct Simulator {
 }
 
 impl Simulator {
+    /// Reported contacts as wrench-space input: points relative to the object centre (Simox's
+    /// object frame), outward normals.
+    pub fn wrench_contacts(&self, contacts: &[ContactReport]) -> Vec<WrenchContact> {
+        contacts
+            .iter()
+            .map(|c| WrenchContact {
+                p: std::array::from_fn(|k| c.point[k] - self.object.center[k]),
+                n: c.normal,
+            })
+            .collect()
+    }
+
     /// A simulator with default settings.
     pub fn new(kind: ObjectKind) -> Self {
         Self::with_config(kind, SimConfig::default())
@@ -300,14 +312,7 @@ impl Simulator {
         if out.collision {
             return out;
         }
-        let wc: Vec<WrenchContact> = out
-            .contacts
-            .iter()
-            .map(|c| WrenchContact {
-                p: std::array::from_fn(|k| c.point[k] - self.object.center[k]),
-                n: c.normal,
-            })
-            .collect();
+        let wc = self.wrench_contacts(&out.contacts);
         let m = match &*self.ows() {
             Ok(ows) => grasp_quality(&wc, self.object.lambda(), &self.config.quality, ows),
             Err(e) => GraspQuality::zero(format!("object wrench space: {e}"), 0),

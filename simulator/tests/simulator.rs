@@ -266,14 +266,7 @@ fn repeated_trials_are_bit_identical() {
 fn wrench_point_reduction_leaves_the_measure_unchanged() {
     let sim = Simulator::new(ObjectKind::Glass);
     let o = sim.trial(Offset::new(0.0, 0.0, 10.0), 0);
-    let mut wc: Vec<WrenchContact> = o
-        .contacts
-        .iter()
-        .map(|c| WrenchContact {
-            p: std::array::from_fn(|k| c.point[k] - sim.object.center[k]),
-            n: c.normal,
-        })
-        .collect();
+    let mut wc = sim.wrench_contacts(&o.contacts);
     assert!(wc.len() >= 3);
     // two links touching at the same spot give repeated wrench points
     wc.extend(wc.clone());
