@@ -23,6 +23,11 @@ impl Matern52 {
     /// the compiler vectorises (see [`exp_nonpositive`]); this is most of a prediction's cost.
     pub fn of_squared_distances(&self, values: &mut [f64]) {
         #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F, checked just above.
+            return unsafe { matern_profile_avx512(values, self.signal_variance) };
+        }
+        #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2, checked just above.
             return unsafe { matern_profile_avx2(values, self.signal_variance) };
@@ -138,13 +143,19 @@ impl PairwiseDifferences {
 fn matern_profile(values: &mut [f64], signal_variance: f64) {
     for v in values.iter_mut() {
         let r = v.sqrt();
-        *v = signal_variance * (1.0 + r + r * r / 3.0) * exp_nonpositive(-r);
+        *v = signal_variance * (1.0 + r + r * r * (1.0 / 3.0)) * exp_nonpositive(-r);
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn matern_profile_avx2(values: &mut [f64], signal_variance: f64) {
+    matern_profile(values, signal_variance)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn matern_profile_avx512(values: &mut [f64], signal_variance: f64) {
     matern_profile(values, signal_variance)
 }
 
@@ -162,24 +173,31 @@ pub fn exp_nonpositive(x: f64) -> f64 {
     let t = x * std::f64::consts::LOG2_E + MAGIC;
     let k = t - MAGIC;
     let r = (x - k * LN2_HI) - k * LN2_LO;
-    let mut p = 1.0 / 6_227_020_800.0; // 1/13!
-    for c in [
-        1.0 / 479_001_600.0,
-        1.0 / 39_916_800.0,
-        1.0 / 3_628_800.0,
-        1.0 / 362_880.0,
-        1.0 / 40_320.0,
-        1.0 / 5_040.0,
-        1.0 / 720.0,
-        1.0 / 120.0,
-        1.0 / 24.0,
-        1.0 / 6.0,
+    // Taylor coefficients 1/i!, i = 0..13, evaluated by Estrin's scheme: a dependency chain
+    // of depth 4 instead of Horner's 13, so the vectorised loop is not latency-bound.
+    const C: [f64; 14] = [
+        1.0,
+        1.0,
         0.5,
-        1.0,
-        1.0,
-    ] {
-        p = p * r + c;
-    }
+        1.0 / 6.0,
+        1.0 / 24.0,
+        1.0 / 120.0,
+        1.0 / 720.0,
+        1.0 / 5_040.0,
+        1.0 / 40_320.0,
+        1.0 / 362_880.0,
+        1.0 / 3_628_800.0,
+        1.0 / 39_916_800.0,
+        1.0 / 479_001_600.0,
+        1.0 / 6_227_020_800.0,
+    ];
+    let r2 = r * r;
+    let r4 = r2 * r2;
+    let r8 = r4 * r4;
+    let pair = |i: usize| C[i] + C[i + 1] * r;
+    let low = (pair(0) + pair(2) * r2) + (pair(4) + pair(6) * r2) * r4;
+    let high = (pair(8) + pair(10) * r2) + pair(12) * r4;
+    let p = low + high * r8;
     let exponent = (t.to_bits() as i64).wrapping_sub(MAGIC.to_bits() as i64) + 1023;
     p * f64::from_bits((exponent as u64) << 52)
 }

@@ -27,8 +27,8 @@ impl Default for MaximiserSettings {
         Self {
             global_per_dim: 500,
             local_starts: 3,
-            min_step: 1e-5,
-            max_rounds: 40,
+            min_step: 1e-4,
+            max_rounds: 30,
         }
     }
 }
