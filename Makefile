@@ -5,7 +5,7 @@
 SYSTEM_PACKAGES := libclang-dev pkg-config libfontconfig1-dev fonts-dejavu-core
 CARGO ?= cargo
 
-.PHONY: setup demo serve test check bench
+.PHONY: setup demo experiment serve test check
 
 setup:
 	@missing=""; \
@@ -24,8 +24,14 @@ setup:
 	fi
 	@command -v $(CARGO) >/dev/null || { echo "setup: cargo not found; install Rust from https://rustup.rs"; exit 1; }
 
+# One 3-D UBO study with the collision penalty on the mug, against a server started in-process:
+# progress bar, best grasp printed, ubo-demo/best-grasp.png and ubo-demo/convergence.png.
 demo: setup
-	$(CARGO) run --release --bin ubo -- serve
+	$(CARGO) run --release -p grasp-sim -- demo --out ubo-demo
+
+# The paper's experiments (Table 1, Figures 2-4, best grasps) into results/.
+experiment: setup
+	$(CARGO) run --release -p grasp-sim -- experiment --out results
 
 serve: setup
 	$(CARGO) run --release --bin ubo -- serve

@@ -18,7 +18,11 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod bench;
+pub mod client;
+pub mod demo;
+pub mod experiment;
 pub mod hand;
+pub mod local_server;
 pub mod objects;
 pub mod optimize;
 pub mod quality;

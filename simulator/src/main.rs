@@ -1,4 +1,4 @@
-//! `grasp-sim` command line: trial, render, scan, bench, bounds, optimize.
+//! `grasp-sim` command line: trial, render, scan, bench, bounds, optimize, experiment, demo.
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -115,6 +115,35 @@ enum Cmd {
     /// Optimises a grasp on a ubo server over HTTP (ask, simulate, tell), with Monte Carlo
     /// estimates of the incumbent's true quality; writes one CSV row per iteration.
     Optimize(grasp_sim::optimize::Args),
+    /// The paper's experiments (Table 1, Figures 2-4, best grasps): four configurations on
+    /// three objects, many runs each, against a ubo server (started in-process by default).
+    Experiment(grasp_sim::experiment::Args),
+    /// Starts a server, runs one 3-D UBO-CP study on the mug, prints the best grasp and
+    /// writes its picture and the convergence plot.
+    Demo(grasp_sim::demo::Args),
+}
+
+/// `study S: incumbent trial T (dx .., dy .. mm), value V; MC true quality M +- S`.
+fn describe(s: &grasp_sim::optimize::Summary) -> String {
+    match (&s.incumbent, s.mc) {
+        (Some(i), Some(mc)) => {
+            let params: Vec<String> = i
+                .parameters
+                .iter()
+                .map(|(k, v)| format!("{k} {v:.2}"))
+                .collect();
+            format!(
+                "study {}: incumbent trial {} ({} mm), value {:.4}; MC true quality {:.4} +- {:.4}",
+                s.study_id,
+                i.trial_id,
+                params.join(", "),
+                i.value,
+                mc.mean,
+                mc.std
+            )
+        }
+        _ => format!("study {}: no incumbent", s.study_id),
+    }
 }
 
 fn main() -> Result<()> {
@@ -212,26 +241,33 @@ fn main() -> Result<()> {
         }
         Cmd::Optimize(args) => {
             let s = grasp_sim::optimize::run(&args)?;
-            match (&s.incumbent, s.mc) {
-                (Some(i), Some(mc)) => {
-                    let params: Vec<String> = i
-                        .parameters
-                        .iter()
-                        .map(|(k, v)| format!("{k} {v:.2}"))
-                        .collect();
-                    println!(
-                        "study {}: incumbent trial {} ({} mm), value {:.4}; MC true quality {:.4} +- {:.4}",
-                        s.study_id,
-                        i.trial_id,
-                        params.join(", "),
-                        i.value,
-                        mc.mean,
-                        mc.std
-                    );
-                }
-                _ => println!("study {}: no incumbent", s.study_id),
-            }
+            println!("{}", describe(&s));
             eprintln!("wrote {}", s.out.display());
+        }
+        Cmd::Experiment(args) => {
+            let o = grasp_sim::experiment::run(&args)?;
+            print!(
+                "{}",
+                grasp_sim::experiment::report::table_markdown(&o.report)
+            );
+            eprintln!(
+                "{} runs done, {} already complete; {:.1} min wall; report in {}",
+                o.ran,
+                o.skipped,
+                o.wall_seconds / 60.0,
+                args.out.display()
+            );
+        }
+        Cmd::Demo(args) => {
+            let d = grasp_sim::demo::run(&args)?;
+            println!("{}", describe(&d.summary));
+            eprintln!(
+                "wrote {}, {} and {} in {:.0} s",
+                d.summary.out.display(),
+                d.picture.display(),
+                d.plot.display(),
+                d.seconds
+            );
         }
     }
     Ok(())

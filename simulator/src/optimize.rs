@@ -5,27 +5,33 @@
 //! simulate -> tell over real HTTP requests. After each tell it reads the study's best trial
 //! (the unscented incumbent for UBO, the observed one for BO) and, each time that incumbent
 //! changes, draws [`MC_SAMPLES`] Monte Carlo samples of the true quality (a collision counts as
-//! quality 0, no penalty) at `x_opt + N(0, MC_SIGMA^2 I)` in the unit cube (clamped to
-//! `[0, 1]`), recording their mean and standard deviation on every CSV row from then on.
+//! quality 0, no penalty) at `x_opt + N(0, MC_SIGMA^2 I)` in the unit cube, recording their
+//! mean and standard deviation on every CSV row from then on. A perturbed pose may leave the
+//! search box and is simulated there: the input noise is physical, and the engine's sigma
+//! points are not clipped to the box either.
+//!
+//! With `--study ID` the process joins an existing study instead (made by another
+//! `grasp-sim optimize`, or by anyone over the API) and works on it until its budget is spent:
+//! several processes, on one machine or many, can share a study; the server keeps their
+//! pending points distinct.
 //!
 //! Only the server's public client types ([`ubo::wire`]) are used.
 
 use std::io::Write;
-use std::path::PathBuf;
-use std::time::Duration;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde::Serialize;
-use serde::de::DeserializeOwned;
 use ubo::wire::{
     AskRequest, AskResponse, Best, CollisionPenalty, Hyperparameters, Incumbent, Outcome,
-    ParameterSpec, Problem, Progress, Strategy, Study, StudyCreate, TellRequest, Trial,
+    ParameterSpec, Strategy, Study, StudyCreate, TellRequest, Trial,
 };
 
+use crate::client::{ApiError, Client};
 use crate::rng::{SplitMix64, mix};
-use crate::{ObjectKind, Simulator};
+use crate::{Measure, ObjectKind, Offset, SimConfig, Simulator};
 
 /// Monte Carlo samples of the true quality per incumbent.
 pub const MC_SAMPLES: usize = 10;
@@ -90,6 +96,14 @@ pub struct Args {
     /// Seed of the study, the simulator and the Monte Carlo samples.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// The quality the simulator reports: volume (the paper's Sec. 4, default) or epsilon
+    /// (Simox's getGraspQuality).
+    #[arg(long, value_enum, default_value = "volume")]
+    pub measure: Measure,
+    /// Join this existing study (its object, dimensions and strategy come from the study)
+    /// and work on it until its budget is spent, alongside any other clients.
+    #[arg(long)]
+    pub study: Option<i64>,
     /// Kernel hyperparameters: mcmc (default, the paper's) or map.
     #[arg(long, value_enum, default_value = "mcmc")]
     pub hyperparameters: HyperArg,
@@ -113,6 +127,8 @@ impl Args {
             init: 20,
             iterations: 140,
             seed: 0,
+            measure: Measure::Volume,
+            study: None,
             hyperparameters: HyperArg::Mcmc,
             out: None,
             quiet: false,
@@ -126,20 +142,26 @@ impl Args {
         }
     }
 
+    /// `OBJECT-STRATEGY-DIMSd-cp|nocp-seedS`: the study's name and the default CSV's stem.
+    pub fn run_name(&self) -> String {
+        format!(
+            "{}-{}-{}d-{}-seed{}",
+            self.object,
+            self.strategy_name(),
+            self.dims,
+            if self.penalty == OnOff::On {
+                "cp"
+            } else {
+                "nocp"
+            },
+            self.seed
+        )
+    }
+
     fn out_path(&self) -> PathBuf {
-        self.out.clone().unwrap_or_else(|| {
-            PathBuf::from(format!(
-                "{}-{}-{}d-{}-seed{}.csv",
-                self.object,
-                self.strategy_name(),
-                self.dims,
-                if self.penalty == OnOff::On {
-                    "cp"
-                } else {
-                    "nocp"
-                },
-                self.seed
-            ))
+        self.out.clone().unwrap_or_else(|| match self.study {
+            Some(id) => PathBuf::from(format!("study{id}-pid{}.csv", std::process::id())),
+            None => PathBuf::from(format!("{}.csv", self.run_name())),
         })
     }
 
@@ -162,17 +184,25 @@ pub struct McEstimate {
 /// One CSV row: the state of the run after one tell.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Row {
-    /// 1-based.
+    /// 1-based, counting this process's tells.
     pub iteration: u32,
     pub trial_id: i64,
+    /// The trial's hand offset (mm).
+    pub offset: Offset,
     /// `quality` or `collision`.
     pub outcome: &'static str,
     /// The trial's model target as the server computed it.
     pub target: Option<f64>,
     pub incumbent_trial_id: Option<i64>,
+    /// The incumbent's hand offset (mm).
+    pub incumbent_offset: Option<Offset>,
     pub incumbent_value: Option<f64>,
     pub mc: Option<McEstimate>,
 }
+
+/// The CSV header; one [`Row`] per line below it.
+pub const CSV_HEADER: &str = "iteration,trial_id,dx,dy,dz,outcome,target,incumbent_trial_id,\
+incumbent_dx,incumbent_dy,incumbent_dz,incumbent_value,mc_mean,mc_std";
 
 /// What a run did.
 #[derive(Clone, Debug)]
@@ -187,89 +217,19 @@ pub struct Summary {
     pub out: PathBuf,
 }
 
-/// A small blocking client of the ubo API.
-pub struct Client {
-    http: reqwest::blocking::Client,
-    base: String,
-}
-
-impl Client {
-    /// A client of the server at `base` (scheme, host and port).
-    pub fn new(base: &str) -> Result<Self> {
-        let http = reqwest::blocking::Client::builder()
-            // a model-based ask with MCMC can take a while
-            .timeout(Duration::from_secs(600))
-            .build()?;
-        Ok(Self {
-            http,
-            base: base.trim_end_matches('/').to_owned(),
-        })
-    }
-
-    /// GET `path`, decoded.
-    pub fn get<T: DeserializeOwned>(&self, path: &str) -> Result<T> {
-        let r = self.http.get(format!("{}{path}", self.base)).send();
-        decode("GET", path, r)
-    }
-
-    /// POST `body` to `path`, decoded.
-    pub fn post<B: Serialize, T: DeserializeOwned>(&self, path: &str, body: &B) -> Result<T> {
-        let r = self
-            .http
-            .post(format!("{}{path}", self.base))
-            .json(body)
-            .send();
-        decode("POST", path, r)
-    }
-
-    /// The study's progress counts.
-    pub fn progress(&self, study: i64) -> Result<Progress> {
-        self.get(&format!("/v1/studies/{study}/progress"))
-    }
-}
-
-/// The body of a successful response, or an error with the problem's detail.
-fn decode<T: DeserializeOwned>(
-    method: &str,
-    path: &str,
-    r: reqwest::Result<reqwest::blocking::Response>,
-) -> Result<T> {
-    let r = r.with_context(|| format!("{method} {path}"))?;
-    let status = r.status();
-    let text = r
-        .text()
-        .with_context(|| format!("{method} {path}: reading the body"))?;
-    if !status.is_success() {
-        match serde_json::from_str::<Problem>(&text) {
-            Ok(p) => {
-                let mut msg = format!("{method} {path}: {status}: {}", p.detail);
-                for e in &p.errors {
-                    msg.push_str(&format!("\n  {}: {}", e.pointer, e.detail));
-                }
-                bail!(msg)
-            }
-            Err(_) => bail!("{method} {path}: {status}: {text}"),
-        }
-    }
-    serde_json::from_str(&text).with_context(|| format!("{method} {path}: bad body {text}"))
-}
-
 /// The true quality of a trial for the Monte Carlo estimate: 0 for a collision.
 fn true_quality(sim: &Simulator, unit: &[f64], seed: u64) -> f64 {
     let o = sim.trial_unit(unit, seed);
     if o.collision { 0.0 } else { o.quality }
 }
 
-/// [`MC_SAMPLES`] samples of the true quality at `x + N(0, MC_SIGMA^2 I)`, clamped to the unit
-/// cube; the draws depend only on `seed` and `x`'s trial.
+/// [`MC_SAMPLES`] samples of the true quality at `x + N(0, MC_SIGMA^2 I)` (not clamped to the
+/// unit cube); the draws depend only on `seed`.
 pub fn monte_carlo(sim: &Simulator, x: &[f64], seed: u64) -> McEstimate {
     let mut g = SplitMix64::new(seed);
     let points: Vec<(Vec<f64>, u64)> = (0..MC_SAMPLES)
         .map(|_| {
-            let p = x
-                .iter()
-                .map(|&v| (v + MC_SIGMA * g.normal()).clamp(0.0, 1.0))
-                .collect();
+            let p = x.iter().map(|&v| v + MC_SIGMA * g.normal()).collect();
             (p, g.next_u64())
         })
         .collect();
@@ -290,88 +250,89 @@ fn opt(v: Option<f64>) -> String {
     v.map(|v| format!("{v}")).unwrap_or_default()
 }
 
-fn write_csv(path: &PathBuf, rows: &[Row]) -> Result<()> {
+/// Writes `rows` as CSV to `path` (through a temporary file, so that a complete file is never
+/// confused with one cut short by a crash).
+pub fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
+    let tmp = path.with_extension("csv.partial");
     let mut f = std::io::BufWriter::new(
-        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
+        std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?,
     );
-    writeln!(
-        f,
-        "iteration,trial_id,outcome,target,incumbent_trial_id,incumbent_value,mc_mean,mc_std"
-    )?;
+    writeln!(f, "{CSV_HEADER}")?;
     for r in rows {
+        let inc = r.incumbent_offset;
         writeln!(
             f,
-            "{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.iteration,
             r.trial_id,
+            r.offset.dx,
+            r.offset.dy,
+            r.offset.dz,
             r.outcome,
             opt(r.target),
             r.incumbent_trial_id
                 .map(|i| i.to_string())
                 .unwrap_or_default(),
+            opt(inc.map(|o| o.dx)),
+            opt(inc.map(|o| o.dy)),
+            opt(inc.map(|o| o.dz)),
             opt(r.incumbent_value),
             opt(r.mc.map(|m| m.mean)),
             opt(r.mc.map(|m| m.std)),
         )?;
     }
-    f.flush()?;
+    f.into_inner()?.sync_all()?;
+    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }
 
-/// Runs one optimisation against the server and writes its CSV.
-pub fn run(args: &Args) -> Result<Summary> {
+/// A progress bar for one run of `total` trials (hidden when `quiet`).
+pub fn progress_bar(total: u64, quiet: bool) -> ProgressBar {
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(total)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} (eta {eta}) {msg}",
+        )
+        .expect("a valid template"),
+    );
+    bar
+}
+
+/// Creates the study `args` describes.
+fn create_study(client: &Client, args: &Args, sim: &Simulator) -> Result<Study> {
     if args.init + args.iterations == 0 {
         bail!("nothing to do: --init and --iterations are both 0");
     }
-    let client = Client::new(&args.server)?;
-    let sim = Simulator::new(args.object);
     let b = sim.bounds();
-    let mut parameters = vec![
-        ParameterSpec {
-            name: "dx".into(),
-            low: b.x[0],
-            high: b.x[1],
-        },
-        ParameterSpec {
-            name: "dy".into(),
-            low: b.y[0],
-            high: b.y[1],
-        },
-    ];
+    let axis = |name: &str, r: [f64; 2]| ParameterSpec {
+        name: name.into(),
+        low: r[0],
+        high: r[1],
+    };
+    let mut parameters = vec![axis("dx", b.x), axis("dy", b.y)];
     let mut metadata = serde_json::json!({
         "client": "grasp-sim optimize",
         "object": args.object,
         "dims": args.dims,
+        "measure": args.measure,
     });
     if args.dims == 3 {
-        parameters.push(ParameterSpec {
-            name: "dz".into(),
-            low: b.z[0],
-            high: b.z[1],
-        });
+        parameters.push(axis("dz", b.z));
     } else {
         metadata["dz"] = serde_json::json!(sim.z_2d());
     }
-    let total = args.init + args.iterations;
     let create = StudyCreate {
-        name: format!(
-            "grasp-sim {} {} {}d {} seed {}",
-            args.object,
-            args.strategy_name(),
-            args.dims,
-            if args.penalty == OnOff::On {
-                "cp"
-            } else {
-                "nocp"
-            },
-            args.seed
-        ),
+        name: format!("grasp-sim {}", args.run_name()),
         parameters,
         strategy: args.strategy(),
         input_noise: None,
         sigma_point_k: None,
         initial_design: Some(args.init),
-        budget: Some(total),
+        budget: Some(args.init + args.iterations),
         collision_penalty: Some(CollisionPenalty {
             enabled: args.penalty == OnOff::On,
             lambda: PENALTY_LAMBDA,
@@ -384,38 +345,106 @@ pub fn run(args: &Args) -> Result<Summary> {
         seed: Some(args.seed),
         metadata: Some(metadata),
     };
-    let study: Study = client.post("/v1/studies", &create)?;
+    client.post("/v1/studies", &create)
+}
+
+/// A simulator of `object` reporting `measure`.
+pub fn simulator(object: ObjectKind, measure: Measure) -> Simulator {
+    Simulator::with_config(
+        object,
+        SimConfig {
+            measure,
+            ..SimConfig::default()
+        },
+    )
+}
+
+/// The simulator of a study made by `grasp-sim optimize` (object and measure from its
+/// metadata), else the one `args` names.
+fn study_simulator(study: &Study, args: &Args) -> Result<Simulator> {
+    let field = |key: &str| study.metadata.get(key).and_then(|v| v.as_str());
+    let object = match field("object") {
+        Some(name) => name
+            .parse()
+            .map_err(|e| anyhow::anyhow!("study {}: object {name:?}: {e}", study.id))?,
+        None => args.object,
+    };
+    let measure = match field("measure") {
+        Some(m) => serde_json::from_value(serde_json::json!(m))
+            .with_context(|| format!("study {}: measure {m:?}", study.id))?,
+        None => args.measure,
+    };
+    Ok(simulator(object, measure))
+}
+
+/// Runs one optimisation against the server and writes its CSV, with its own progress bar.
+pub fn run(args: &Args) -> Result<Summary> {
+    let bar = progress_bar(0, args.quiet);
+    let summary = run_with_progress(args, &bar)?;
+    bar.finish();
+    Ok(summary)
+}
+
+/// As [`run`], advancing `bar` by one per tell (its length is set when it is 0).
+pub fn run_with_progress(args: &Args, bar: &ProgressBar) -> Result<Summary> {
+    let client = Client::new(&args.server)?;
+    let (study, sim) = match args.study {
+        Some(id) => {
+            let study: Study = client.get(&format!("/v1/studies/{id}"))?;
+            let sim = study_simulator(&study, args)?;
+            (study, sim)
+        }
+        None => {
+            let sim = simulator(args.object, args.measure);
+            (create_study(&client, args, &sim)?, sim)
+        }
+    };
     let sid = study.id;
+    let seed = study.settings.seed;
+    let strategy = study.settings.strategy;
+    // This process's share: the whole budget for a new study; for a joined one, what is left
+    // (others may take part of it), or --init + --iterations when it has no budget.
+    let limit = match (args.study, study.progress.budget_left) {
+        (None, _) => u64::from(args.init + args.iterations),
+        (Some(_), Some(left)) => left,
+        (Some(_), None) => u64::from(args.init + args.iterations),
+    };
+    if bar.length() == Some(0) {
+        bar.set_length(limit);
+    }
+    if !args.quiet {
+        bar.set_message(format!("study {sid}"));
+    }
     let client_id = format!("grasp-sim-{}-{}", std::process::id(), args.seed);
 
-    let bar = if args.quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(total as u64)
-    };
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} (eta {eta}) {msg}",
-        )
-        .expect("a valid template"),
-    );
-    bar.set_message(format!("study {sid}"));
-
-    let mut rows = Vec::with_capacity(total as usize);
+    let mut rows = Vec::with_capacity(limit as usize);
     let mut incumbent: Option<Incumbent> = None;
     let mut mc: Option<McEstimate> = None;
-    for iteration in 1..=total {
-        let ask: AskResponse = client.post(
+    for iteration in 1..=limit as u32 {
+        let ask = client.post::<_, AskResponse>(
             &format!("/v1/studies/{sid}/ask"),
             &AskRequest {
                 count: 1,
                 client_id: Some(client_id.clone()),
             },
-        )?;
+        );
+        let ask = match ask {
+            Ok(a) => a,
+            // Another client took the rest of a shared study's budget.
+            Err(e)
+                if args.study.is_some()
+                    && e.downcast_ref::<ApiError>()
+                        .is_some_and(|a| a.kind() == Some("budget-exhausted")) =>
+            {
+                break;
+            }
+            Err(e) => return Err(e),
+        };
         let Some(trial) = ask.trials.into_iter().next() else {
             bail!("ask on study {sid} handed out no trial at iteration {iteration}");
         };
-        let o = sim.trial_unit(&trial.unit, mix(args.seed ^ TAG_TRIAL, trial.id as u64));
+        let offset = sim.offset_from_unit(&trial.unit);
+        let o = sim.trial(offset, mix(seed ^ TAG_TRIAL, trial.id as u64));
         let (outcome, kind) = if o.collision {
             (
                 Outcome::Collision {
@@ -431,27 +460,29 @@ pub fn run(args: &Args) -> Result<Summary> {
             &TellRequest { outcome },
         )?;
         let best: Best = client.get(&format!("/v1/studies/{sid}/best"))?;
-        let now = match args.strategy {
-            StrategyArg::Ubo => best.unscented,
-            StrategyArg::Bo => best.observed,
+        let now = match strategy {
+            Strategy::Ubo => best.unscented,
+            Strategy::Bo => best.observed,
         };
         let changed = now.as_ref().map(|i| i.trial_id) != incumbent.as_ref().map(|i| i.trial_id);
         if changed {
             mc = now
                 .as_ref()
-                .map(|i| monte_carlo(&sim, &i.unit, mix(args.seed ^ TAG_MC, i.trial_id as u64)));
+                .map(|i| monte_carlo(&sim, &i.unit, mix(seed ^ TAG_MC, i.trial_id as u64)));
         }
         incumbent = now;
         rows.push(Row {
             iteration,
             trial_id: trial.id,
+            offset,
             outcome: kind,
             target: told.target,
             incumbent_trial_id: incumbent.as_ref().map(|i| i.trial_id),
+            incumbent_offset: incumbent.as_ref().map(|i| sim.offset_from_unit(&i.unit)),
             incumbent_value: incumbent.as_ref().map(|i| i.value),
             mc,
         });
-        if let (Some(i), Some(m)) = (&incumbent, mc) {
+        if let (Some(i), Some(m), false) = (&incumbent, mc, args.quiet) {
             bar.set_message(format!(
                 "best trial {} value {:.4}, MC {:.4} +- {:.4}",
                 i.trial_id, i.value, m.mean, m.std
@@ -459,7 +490,6 @@ pub fn run(args: &Args) -> Result<Summary> {
         }
         bar.inc(1);
     }
-    bar.finish();
 
     let out = args.out_path();
     write_csv(&out, &rows)?;

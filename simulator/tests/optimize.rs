@@ -1,70 +1,34 @@
 //! `grasp-sim optimize` against a real ubo server started in-process on a loopback port.
 
-use grasp_sim::ObjectKind;
-use grasp_sim::optimize::{self, Args, Client, HyperArg, OnOff, StrategyArg};
+use std::collections::BTreeSet;
+use std::process::Command;
 
-/// A ubo server on an ephemeral loopback port with a fresh SQLite file, on its own runtime
-/// (the optimiser's client is blocking, so it must not run on the server's runtime threads).
-struct Server {
-    base: String,
-    runtime: tokio::runtime::Runtime,
-    stop: Option<tokio::sync::oneshot::Sender<()>>,
-    task: Option<tokio::task::JoinHandle<anyhow::Result<()>>>,
-    _dir: tempfile::TempDir,
+use grasp_sim::ObjectKind;
+use grasp_sim::client::{ApiError, Client};
+use grasp_sim::local_server::LocalServer;
+use grasp_sim::optimize::{self, Args, CSV_HEADER, HyperArg, OnOff, StrategyArg};
+use ubo::wire::{CollisionPenalty, Page, ParameterSpec, Strategy, Study, StudyCreate, Trial};
+
+/// A server with a fresh database; the directory lives as long as the server.
+fn server() -> (LocalServer, tempfile::TempDir) {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let server = LocalServer::start(&dir.path().join("ubo.db")).expect("server");
+    (server, dir)
 }
 
-impl Server {
-    fn start() -> Self {
-        let dir = tempfile::tempdir().expect("temp dir");
-        let runtime = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(2)
-            .enable_all()
-            .build()
-            .expect("runtime");
-        let listener = runtime
-            .block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))
-            .expect("bind");
-        let base = format!("http://{}", listener.local_addr().unwrap());
-        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-        let config = ubo::http::ServerConfig::new(dir.path().join("ubo.db"));
-        let task = runtime.spawn(ubo::http::serve(listener, config, async {
-            let _ = stopped.await;
-        }));
-        let server = Self {
-            base,
-            runtime,
-            stop: Some(stop),
-            task: Some(task),
-            _dir: dir,
-        };
-        server.wait_healthy();
-        server
-    }
-
-    fn wait_healthy(&self) {
-        let client = Client::new(&self.base).unwrap();
-        for _ in 0..200 {
-            if client.get::<serde_json::Value>("/healthz").is_ok() {
-                return;
-            }
-            std::thread::sleep(std::time::Duration::from_millis(25));
-        }
-        panic!("server at {} never became healthy", self.base);
-    }
-
-    fn stop(mut self) {
-        if let Some(stop) = self.stop.take() {
-            let _ = stop.send(());
-        }
-        if let Some(task) = self.task.take() {
-            self.runtime.block_on(task).unwrap().unwrap();
-        }
-    }
+/// The CSV's rows as fields, after checking the header.
+fn csv_rows(path: &std::path::Path) -> Vec<Vec<String>> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next().unwrap(), CSV_HEADER);
+    lines
+        .map(|l| l.split(',').map(str::to_owned).collect())
+        .collect()
 }
 
 #[test]
 fn optimize_glass_2d_ubo_tells_every_trial() {
-    let server = Server::start();
+    let (server, _db) = server();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run.csv");
     let args = Args {
@@ -78,12 +42,12 @@ fn optimize_glass_2d_ubo_tells_every_trial() {
         hyperparameters: HyperArg::Map,
         out: Some(out.clone()),
         quiet: true,
-        ..Args::new(&server.base)
+        ..Args::new(server.base())
     };
     let summary = optimize::run(&args).expect("the run");
 
     // every trial asked was told
-    let progress = Client::new(&server.base)
+    let progress = Client::new(server.base())
         .unwrap()
         .progress(summary.study_id)
         .unwrap();
@@ -91,30 +55,23 @@ fn optimize_glass_2d_ubo_tells_every_trial() {
     assert_eq!(progress.pending, 0, "{progress:?}");
     assert_eq!(progress.asked, 10, "{progress:?}");
 
-    // one CSV row per iteration, distinct trials, MC estimates finite wherever there is an incumbent
-    let text = std::fs::read_to_string(&out).unwrap();
-    let mut lines = text.lines();
-    assert_eq!(
-        lines.next().unwrap(),
-        "iteration,trial_id,outcome,target,incumbent_trial_id,incumbent_value,mc_mean,mc_std"
-    );
-    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
-    assert_eq!(rows.len(), 10, "{text}");
-    let mut trials = std::collections::BTreeSet::new();
+    // one CSV row per iteration, distinct trials, MC estimates finite wherever there is an
+    // incumbent, 2-D runs at the object's fixed plane
+    let rows = csv_rows(&out);
+    assert_eq!(rows.len(), 10);
+    let z_2d = grasp_sim::Simulator::new(ObjectKind::Glass).z_2d();
+    let mut trials = BTreeSet::new();
     for (i, r) in rows.iter().enumerate() {
-        assert_eq!(r.len(), 8, "{text}");
+        assert_eq!(r.len(), 14, "{r:?}");
         assert_eq!(r[0], (i + 1).to_string());
-        assert!(trials.insert(r[1]), "trial {} twice: {text}", r[1]);
-        assert!(r[2] == "quality" || r[2] == "collision", "{text}");
-        assert!(r[3].parse::<f64>().unwrap().is_finite(), "{text}");
-        if !r[4].is_empty() {
-            for c in &r[5..8] {
-                let v: f64 = c.parse().unwrap_or_else(|_| panic!("row {i}: {text}"));
-                assert!(v.is_finite(), "{text}");
-            }
-            let mean: f64 = r[6].parse().unwrap();
-            let std: f64 = r[7].parse().unwrap();
-            assert!(mean >= 0.0 && std >= 0.0, "{text}");
+        assert!(trials.insert(r[1].clone()), "trial {} twice", r[1]);
+        assert_eq!(r[4].parse::<f64>().unwrap(), z_2d, "{r:?}");
+        assert!(r[5] == "quality" || r[5] == "collision", "{r:?}");
+        assert!(r[6].parse::<f64>().unwrap().is_finite(), "{r:?}");
+        if !r[7].is_empty() {
+            let v: Vec<f64> = r[8..14].iter().map(|c| c.parse().unwrap()).collect();
+            assert!(v.iter().all(|x| x.is_finite()), "{r:?}");
+            assert!(v[4] >= 0.0 && v[5] >= 0.0, "MC mean and std: {r:?}");
         }
     }
     assert_eq!(summary.rows.len(), 10);
@@ -129,18 +86,119 @@ fn optimize_glass_2d_ubo_tells_every_trial() {
             .mc
             .is_some_and(|m| m.mean.is_finite() && m.std.is_finite())
     );
-
-    server.stop();
+    server.stop().unwrap();
 }
 
 #[test]
-fn http_errors_carry_the_problem_detail() {
-    let server = Server::start();
-    let client = Client::new(&server.base).unwrap();
+fn http_errors_carry_the_problem() {
+    let (server, _db) = server();
+    let client = Client::new(server.base()).unwrap();
     let err = client
         .get::<serde_json::Value>("/v1/studies/999/best")
         .unwrap_err();
-    let msg = format!("{err:#}");
-    assert!(msg.contains("404"), "{msg}");
-    server.stop();
+    let api = err.downcast_ref::<ApiError>().expect("an API error");
+    assert_eq!(api.status, 404, "{api}");
+    assert!(api.problem.is_some(), "{api}");
+    server.stop().unwrap();
+}
+
+/// Two `grasp-sim optimize --study` processes work on one study until its budget is spent:
+/// every trial is told exactly once, by one of them, and no point is handed out twice.
+#[test]
+fn two_processes_share_one_study() {
+    let (server, _db) = server();
+    let client = Client::new(server.base()).unwrap();
+    let sim = grasp_sim::Simulator::new(ObjectKind::Glass);
+    let b = sim.bounds();
+    let budget = 40;
+    let study: Study = client
+        .post(
+            "/v1/studies",
+            &StudyCreate {
+                name: "shared".into(),
+                parameters: vec![
+                    ParameterSpec {
+                        name: "dx".into(),
+                        low: b.x[0],
+                        high: b.x[1],
+                    },
+                    ParameterSpec {
+                        name: "dy".into(),
+                        low: b.y[0],
+                        high: b.y[1],
+                    },
+                ],
+                strategy: Strategy::Ubo,
+                input_noise: None,
+                sigma_point_k: None,
+                initial_design: Some(8),
+                budget: Some(budget),
+                collision_penalty: Some(CollisionPenalty {
+                    enabled: true,
+                    lambda: 0.1,
+                }),
+                observation_noise: None,
+                hyperparameters: None,
+                seed: Some(5),
+                metadata: Some(serde_json::json!({"object": "glass", "dims": 2})),
+            },
+        )
+        .unwrap();
+
+    let dir = tempfile::tempdir().unwrap();
+    let csvs: Vec<_> = (0..2)
+        .map(|k| dir.path().join(format!("p{k}.csv")))
+        .collect();
+    let children: Vec<_> = csvs
+        .iter()
+        .map(|csv| {
+            Command::new(env!("CARGO_BIN_EXE_grasp-sim"))
+                .args(["optimize", "--server", server.base(), "--quiet"])
+                .args(["--study", &study.id.to_string()])
+                .arg("--out")
+                .arg(csv)
+                .spawn()
+                .expect("spawning grasp-sim")
+        })
+        .collect();
+    for mut child in children {
+        assert!(child.wait().unwrap().success());
+    }
+
+    let page: Page<Trial> = client
+        .get(&format!("/v1/studies/{}/trials?limit=1000", study.id))
+        .unwrap();
+    assert_eq!(page.total, u64::from(budget));
+    assert!(
+        page.items
+            .iter()
+            .all(|t| t.outcome.is_some() && t.finished_at.is_some()),
+        "every trial told"
+    );
+    let mut points = BTreeSet::new();
+    for t in &page.items {
+        let key: Vec<u64> = t.unit.iter().map(|v| v.to_bits()).collect();
+        assert!(
+            points.insert(key),
+            "point of trial {} handed out twice",
+            t.id
+        );
+    }
+
+    let per_process: Vec<BTreeSet<i64>> = csvs
+        .iter()
+        .map(|c| csv_rows(c).iter().map(|r| r[1].parse().unwrap()).collect())
+        .collect();
+    assert!(
+        per_process.iter().all(|p| !p.is_empty()),
+        "both processes took part: {per_process:?}"
+    );
+    assert!(
+        per_process[0].is_disjoint(&per_process[1]),
+        "a trial told twice"
+    );
+    let told: BTreeSet<i64> = per_process.iter().flatten().copied().collect();
+    let all: BTreeSet<i64> = page.items.iter().map(|t| t.id).collect();
+    assert_eq!(told, all, "every trial told by one of the processes");
+    server.stop().unwrap();
 }

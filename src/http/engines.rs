@@ -128,25 +128,109 @@ fn panic_message(error: tokio::task::JoinError) -> String {
     }
 }
 
-/// The engine slots of all studies used since the server started.
-#[derive(Default)]
+/// How many studies keep their engine in memory; beyond this the least recently used idle ones
+/// are dropped (a dropped engine is rebuilt from the database, saved chain included, so its
+/// suggestions do not change). One engine at n = 160 with 10 particles holds about 2.5 MB.
+pub const ENGINE_CACHE_CAPACITY: usize = 128;
+
+/// The engine slots of the studies used recently.
 pub struct EngineCache {
-    slots: Mutex<HashMap<Id, Arc<tokio::sync::Mutex<EngineSlot>>>>,
+    slots: Mutex<Slots>,
+    capacity: usize,
+}
+
+#[derive(Default)]
+struct Slots {
+    /// Each slot with the tick of its last use.
+    by_study: HashMap<Id, (Arc<tokio::sync::Mutex<EngineSlot>>, u64)>,
+    tick: u64,
+}
+
+impl Default for EngineCache {
+    fn default() -> Self {
+        Self::with_capacity(ENGINE_CACHE_CAPACITY)
+    }
 }
 
 impl EngineCache {
+    /// A cache keeping at most `capacity` idle engines.
+    pub fn with_capacity(capacity: usize) -> Self {
+        Self {
+            slots: Mutex::new(Slots::default()),
+            capacity: capacity.max(1),
+        }
+    }
+
     /// The slot of `study`, created empty on first use.
     pub fn slot(&self, study: Id) -> Arc<tokio::sync::Mutex<EngineSlot>> {
-        self.slots
-            .lock()
-            .expect("engine cache lock")
-            .entry(study)
-            .or_default()
-            .clone()
+        let mut slots = self.slots.lock().expect("engine cache lock");
+        slots.tick += 1;
+        let tick = slots.tick;
+        let entry = slots.by_study.entry(study).or_default();
+        entry.1 = tick;
+        let slot = entry.0.clone();
+        if slots.by_study.len() > self.capacity {
+            slots.evict_idle(self.capacity);
+        }
+        slot
+    }
+
+    /// Studies whose engine slot is in memory.
+    pub fn len(&self) -> usize {
+        self.slots.lock().expect("engine cache lock").by_study.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
     }
 
     /// Drops the engine of a deleted study.
     pub fn forget(&self, study: Id) {
-        self.slots.lock().expect("engine cache lock").remove(&study);
+        self.slots
+            .lock()
+            .expect("engine cache lock")
+            .by_study
+            .remove(&study);
+    }
+}
+
+impl Slots {
+    /// Drops least recently used slots nobody holds until at most `capacity` remain (slots in
+    /// use stay, so a request never loses its engine mid-call).
+    fn evict_idle(&mut self, capacity: usize) {
+        let mut idle: Vec<(u64, Id)> = self
+            .by_study
+            .iter()
+            .filter(|(_, (slot, _))| Arc::strong_count(slot) == 1)
+            .map(|(id, (_, tick))| (*tick, *id))
+            .collect();
+        idle.sort_unstable();
+        let excess = self.by_study.len().saturating_sub(capacity);
+        for (_, id) in idle.into_iter().take(excess) {
+            self.by_study.remove(&id);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn least_recently_used_idle_slots_are_dropped() {
+        let cache = EngineCache::with_capacity(2);
+        let held = cache.slot(1);
+        drop(cache.slot(2));
+        drop(cache.slot(3)); // 3 slots > 2: the oldest idle one (2) goes, 1 is held
+        assert_eq!(cache.len(), 2);
+        let again = cache.slot(1);
+        assert!(Arc::ptr_eq(&held, &again), "a held slot is kept");
+        drop((held, again));
+        drop(cache.slot(3));
+        drop(cache.slot(4)); // now 1 is the least recently used idle slot
+        let slots = cache.slots.lock().unwrap();
+        let mut ids: Vec<Id> = slots.by_study.keys().copied().collect();
+        ids.sort_unstable();
+        assert_eq!(ids, vec![3, 4]);
     }
 }

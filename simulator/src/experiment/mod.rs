@@ -1,0 +1,384 @@
+//! `grasp-sim experiment`: the paper's four configurations (Sec. 6, Table 1) on the glass,
+//! the bottle and the mug, many runs each, against a ubo server over HTTP; then the report
+//! ([`report`]: `table.md`, Figures 2-4, best-grasp pictures) from every run found in the
+//! output directory.
+//!
+//! Runs are independent studies. They go in parallel (`--jobs`), can be split across processes
+//! or machines (`--shard i/N`, all writing to one directory or copied together afterwards),
+//! and a run whose CSV is already complete is not run again, so an interrupted experiment
+//! resumes where it stopped.
+
+pub mod plot;
+pub mod report;
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use anyhow::{Context, Result, bail};
+use indicatif::ProgressBar;
+
+use crate::local_server::LocalServer;
+use crate::optimize::{self, HyperArg, OnOff, StrategyArg};
+use crate::{Measure, ObjectKind};
+
+/// One of the paper's compared set-ups.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Configuration {
+    /// File-name key, e.g. `3d-ubo-cp`.
+    pub key: &'static str,
+    /// Table 1's row label.
+    pub label: &'static str,
+    pub dims: u8,
+    pub strategy: StrategyArg,
+    pub penalty: OnOff,
+}
+
+/// Table 1's rows, in its order.
+pub const CONFIGURATIONS: [Configuration; 4] = [
+    Configuration {
+        key: "2d-ubo-cp",
+        label: "2D UBO CP",
+        dims: 2,
+        strategy: StrategyArg::Ubo,
+        penalty: OnOff::On,
+    },
+    Configuration {
+        key: "3d-ubo-nocp",
+        label: "3D UBO no CP",
+        dims: 3,
+        strategy: StrategyArg::Ubo,
+        penalty: OnOff::Off,
+    },
+    Configuration {
+        key: "3d-ubo-cp",
+        label: "3D UBO CP",
+        dims: 3,
+        strategy: StrategyArg::Ubo,
+        penalty: OnOff::On,
+    },
+    Configuration {
+        key: "3d-bo-cp",
+        label: "3D BO CP",
+        dims: 3,
+        strategy: StrategyArg::Bo,
+        penalty: OnOff::On,
+    },
+];
+
+/// The configuration with this key.
+pub fn configuration(key: &str) -> Option<&'static Configuration> {
+    CONFIGURATIONS.iter().find(|c| c.key == key)
+}
+
+/// Part `index` (1-based) of `count` equal parts of the run list.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl Default for Shard {
+    fn default() -> Self {
+        Self { index: 1, count: 1 }
+    }
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+    /// `i/N` with 1 <= i <= N.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (i, n) = s
+            .split_once('/')
+            .ok_or_else(|| format!("shard {s:?}: expected i/N, e.g. 1/2"))?;
+        let parse = |t: &str| {
+            t.trim()
+                .parse::<usize>()
+                .map_err(|e| format!("shard {s:?}: {e}"))
+        };
+        let (index, count) = (parse(i)?, parse(n)?);
+        if count == 0 || index == 0 || index > count {
+            return Err(format!("shard {s:?}: need 1 <= i <= N"));
+        }
+        Ok(Self { index, count })
+    }
+}
+
+/// The options of `grasp-sim experiment`.
+#[derive(clap::Args, Clone, Debug)]
+pub struct Args {
+    /// Output directory: runs/*.csv, table.md, fig*.png, best-*.png, summary.json.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Base URL of a ubo server; without it, one is started in-process on a loopback port
+    /// (its database in OUT/ubo.db, or OUT/ubo-shardIofN.db for a shard).
+    #[arg(long)]
+    pub server: Option<String>,
+    /// A small version for a quick look and CI: 3 runs of 20 + 40 trials.
+    #[arg(long)]
+    pub quick: bool,
+    /// Runs per configuration and object (default 20; 3 with --quick).
+    #[arg(long)]
+    pub runs: Option<u32>,
+    /// Latin hypercube trials per run (default 20).
+    #[arg(long)]
+    pub init: Option<u32>,
+    /// Model-based trials per run (default 140; 40 with --quick).
+    #[arg(long)]
+    pub iterations: Option<u32>,
+    /// Runs in parallel (default: the number of cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Run only part i of N of the run list (1-based), e.g. --shard 1/2 here and --shard 2/2
+    /// on another machine; the report covers every complete run in OUT.
+    #[arg(long, default_value = "1/1")]
+    pub shard: Shard,
+    /// Only these configurations (keys: 2d-ubo-cp, 3d-ubo-nocp, 3d-ubo-cp, 3d-bo-cp).
+    #[arg(long, value_delimiter = ',')]
+    pub configurations: Option<Vec<String>>,
+    /// Only these objects.
+    #[arg(long, value_delimiter = ',')]
+    pub objects: Option<Vec<ObjectKind>>,
+    /// Kernel hyperparameters: mcmc (the paper's) or map.
+    #[arg(long, value_enum, default_value = "mcmc")]
+    pub hyperparameters: HyperArg,
+    /// The quality optimised and evaluated: volume (the paper's Sec. 4, default) or epsilon.
+    #[arg(long, value_enum, default_value = "volume")]
+    pub measure: Measure,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+impl Args {
+    /// The defaults of the command line, writing to `out`.
+    pub fn new(out: impl Into<PathBuf>) -> Self {
+        Self {
+            out: out.into(),
+            server: None,
+            quick: false,
+            runs: None,
+            init: None,
+            iterations: None,
+            jobs: None,
+            shard: Shard::default(),
+            configurations: None,
+            objects: None,
+            hyperparameters: HyperArg::Mcmc,
+            measure: Measure::Volume,
+            quiet: false,
+        }
+    }
+
+    pub fn runs(&self) -> u32 {
+        self.runs.unwrap_or(if self.quick { 3 } else { 20 })
+    }
+
+    pub fn init(&self) -> u32 {
+        self.init.unwrap_or(20)
+    }
+
+    pub fn iterations(&self) -> u32 {
+        self.iterations.unwrap_or(if self.quick { 40 } else { 140 })
+    }
+
+    fn configurations(&self) -> Result<Vec<&'static Configuration>> {
+        match &self.configurations {
+            None => Ok(CONFIGURATIONS.iter().collect()),
+            Some(keys) => keys
+                .iter()
+                .map(|k| {
+                    configuration(k).with_context(|| {
+                        format!("unknown configuration {k:?}: one of 2d-ubo-cp, 3d-ubo-nocp, 3d-ubo-cp, 3d-bo-cp")
+                    })
+                })
+                .collect(),
+        }
+    }
+}
+
+/// One run of the experiment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RunSpec {
+    pub configuration: &'static Configuration,
+    pub object: ObjectKind,
+    /// 1-based; also the study's seed, so run r of every configuration starts from the same
+    /// Latin hypercube (common random numbers make the comparisons paired).
+    pub run: u32,
+}
+
+impl RunSpec {
+    /// `CONFIG-OBJECT-runR`, the CSV's stem.
+    pub fn name(&self) -> String {
+        format!("{}-{}-run{}", self.configuration.key, self.object, self.run)
+    }
+
+    /// Parses [`Self::name`].
+    pub fn parse(stem: &str) -> Option<Self> {
+        let (rest, run) = stem.rsplit_once("-run")?;
+        let (key, object) = rest.rsplit_once('-')?;
+        Some(Self {
+            configuration: configuration(key)?,
+            object: object.parse().ok()?,
+            run: run.parse().ok()?,
+        })
+    }
+}
+
+/// Every run of the experiment, interleaved so that a partial experiment (or one shard) covers
+/// all configurations and objects: run 1 of everything, then run 2, and so on.
+pub fn plan(args: &Args) -> Result<Vec<RunSpec>> {
+    let configurations = args.configurations()?;
+    let objects = args.objects.clone().unwrap_or(ObjectKind::ALL.to_vec());
+    let mut runs = Vec::new();
+    for run in 1..=args.runs() {
+        for &configuration in &configurations {
+            for &object in &objects {
+                runs.push(RunSpec {
+                    configuration,
+                    object,
+                    run,
+                });
+            }
+        }
+    }
+    Ok(runs)
+}
+
+/// This shard's part of `runs`: every N-th, starting at the i-th.
+pub fn shard(runs: Vec<RunSpec>, shard: Shard) -> Vec<RunSpec> {
+    runs.into_iter()
+        .enumerate()
+        .filter(|(k, _)| k % shard.count == shard.index - 1)
+        .map(|(_, r)| r)
+        .collect()
+}
+
+/// The directory of the per-run CSVs.
+pub fn runs_dir(out: &Path) -> PathBuf {
+    out.join("runs")
+}
+
+/// Whether `path` holds a run of `trials` rows (written whole, see [`optimize::write_csv`]).
+fn complete(path: &Path, trials: u32) -> bool {
+    std::fs::read_to_string(path).is_ok_and(|t| t.lines().count() == trials as usize + 1)
+}
+
+/// What an experiment did.
+#[derive(Debug)]
+pub struct Outcome {
+    /// Runs done now, and runs skipped because their CSV was complete.
+    pub ran: usize,
+    pub skipped: usize,
+    pub wall_seconds: f64,
+    pub report: report::Report,
+}
+
+/// Runs this shard's part of the experiment and writes the report over every complete run
+/// in `args.out`.
+pub fn run(args: &Args) -> Result<Outcome> {
+    let start = std::time::Instant::now();
+    let dir = runs_dir(&args.out);
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let trials = args.init() + args.iterations();
+    let (todo, done): (Vec<RunSpec>, Vec<RunSpec>) = shard(plan(args)?, args.shard)
+        .into_iter()
+        .partition(|r| !complete(&dir.join(format!("{}.csv", r.name())), trials));
+    if todo.is_empty() && done.is_empty() {
+        bail!("no runs selected");
+    }
+
+    let local = match &args.server {
+        Some(_) => None,
+        // One database per shard: shards may run at the same time on one machine.
+        None => Some(LocalServer::start(&args.out.join(
+            match args.shard.count {
+                1 => "ubo.db".to_owned(),
+                n => format!("ubo-shard{}of{n}.db", args.shard.index),
+            },
+        ))?),
+    };
+    let server = match (&args.server, &local) {
+        (Some(url), _) => url.clone(),
+        (None, Some(l)) => l.base().to_owned(),
+        (None, None) => unreachable!("a local server is started without --server"),
+    };
+
+    let bar = optimize::progress_bar(todo.len() as u64 * u64::from(trials), args.quiet);
+    if !done.is_empty() && !args.quiet {
+        bar.println(format!(
+            "{} runs already complete in {}, skipped",
+            done.len(),
+            dir.display()
+        ));
+    }
+    let jobs = args
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()))
+        .clamp(1, todo.len().max(1));
+    let next = AtomicUsize::new(0);
+    let finished = AtomicUsize::new(0);
+    let failures: Mutex<Vec<String>> = Mutex::new(Vec::new());
+    std::thread::scope(|scope| {
+        for _ in 0..jobs {
+            scope.spawn(|| {
+                while let Some(spec) = todo.get(next.fetch_add(1, Ordering::Relaxed)) {
+                    match run_one(args, spec, &server, &dir, &bar) {
+                        Ok(()) => {
+                            let n = finished.fetch_add(1, Ordering::Relaxed) + 1;
+                            bar.set_message(format!("{n}/{} runs", todo.len()));
+                        }
+                        Err(e) => {
+                            bar.println(format!("run {} failed: {e:#}", spec.name()));
+                            failures
+                                .lock()
+                                .expect("failure list")
+                                .push(format!("{}: {e:#}", spec.name()));
+                        }
+                    }
+                }
+            });
+        }
+    });
+    bar.finish_and_clear();
+    if let Some(l) = local {
+        l.stop()?;
+    }
+    let failures = failures.into_inner().expect("failure list");
+    if !failures.is_empty() {
+        bail!(
+            "{} of {} runs failed (complete runs are kept; run again to retry):\n{}",
+            failures.len(),
+            todo.len(),
+            failures.join("\n")
+        );
+    }
+    let wall_seconds = start.elapsed().as_secs_f64();
+    let report = report::write(&args.out, trials, args.measure)?;
+    Ok(Outcome {
+        ran: todo.len(),
+        skipped: done.len(),
+        wall_seconds,
+        report,
+    })
+}
+
+/// One run: a `grasp-sim optimize` against `server`, its CSV in `dir`.
+fn run_one(args: &Args, spec: &RunSpec, server: &str, dir: &Path, bar: &ProgressBar) -> Result<()> {
+    let c = spec.configuration;
+    let run = optimize::Args {
+        object: spec.object,
+        strategy: c.strategy,
+        dims: c.dims,
+        penalty: c.penalty,
+        init: args.init(),
+        iterations: args.iterations(),
+        seed: u64::from(spec.run),
+        hyperparameters: args.hyperparameters,
+        measure: args.measure,
+        out: Some(dir.join(format!("{}.csv", spec.name()))),
+        quiet: true,
+        ..optimize::Args::new(server)
+    };
+    optimize::run_with_progress(&run, bar).map(|_| ())
+}
