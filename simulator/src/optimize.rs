@@ -17,6 +17,7 @@
 //!
 //! Only the server's public client types ([`ubo::wire`]) are used.
 
+use std::collections::HashMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -223,6 +224,14 @@ fn true_quality(sim: &Simulator, unit: &[f64], seed: u64) -> f64 {
     if o.collision { 0.0 } else { o.quality }
 }
 
+/// The Monte Carlo seed of an incumbent: from the study seed and the point itself, not the
+/// trial's id, which depends on how studies sharing a server interleave; so an experiment's
+/// estimates are the same however its runs were scheduled.
+fn mc_seed(seed: u64, unit: &[f64]) -> u64 {
+    unit.iter()
+        .fold(mix(seed, TAG_MC), |h, v| mix(h, v.to_bits()))
+}
+
 /// [`MC_SAMPLES`] samples of the true quality at `x + N(0, MC_SIGMA^2 I)` (not clamped to the
 /// unit cube); the draws depend only on `seed`.
 pub fn monte_carlo(sim: &Simulator, x: &[f64], seed: u64) -> McEstimate {
@@ -420,6 +429,7 @@ pub fn run_with_progress(args: &Args, bar: &ProgressBar) -> Result<Summary> {
     let mut rows = Vec::with_capacity(limit as usize);
     let mut incumbent: Option<Incumbent> = None;
     let mut mc: Option<McEstimate> = None;
+    let mut estimates: HashMap<i64, McEstimate> = HashMap::new();
     for iteration in 1..=limit as u32 {
         let ask = client.post::<_, AskResponse>(
             &format!("/v1/studies/{sid}/ask"),
@@ -466,9 +476,13 @@ pub fn run_with_progress(args: &Args, bar: &ProgressBar) -> Result<Summary> {
         };
         let changed = now.as_ref().map(|i| i.trial_id) != incumbent.as_ref().map(|i| i.trial_id);
         if changed {
-            mc = now
-                .as_ref()
-                .map(|i| monte_carlo(&sim, &i.unit, mix(seed ^ TAG_MC, i.trial_id as u64)));
+            // The estimate of a trial depends only on it (and the seed): an incumbent that
+            // comes back is not sampled again.
+            mc = now.as_ref().map(|i| {
+                *estimates
+                    .entry(i.trial_id)
+                    .or_insert_with(|| monte_carlo(&sim, &i.unit, mc_seed(seed, &i.unit)))
+            });
         }
         incumbent = now;
         rows.push(Row {

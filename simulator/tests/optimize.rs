@@ -202,3 +202,50 @@ fn two_processes_share_one_study() {
     assert_eq!(told, all, "every trial told by one of the processes");
     server.stop().unwrap();
 }
+
+/// The same run gives the same CSV (trial ids aside) on a server whose trial ids are shifted by
+/// another study: Monte Carlo estimates do not depend on how runs share a server.
+#[test]
+fn a_run_does_not_depend_on_other_studies_on_the_server() {
+    let run = |base: &str, out: &std::path::Path| {
+        optimize::run(&Args {
+            object: ObjectKind::Glass,
+            dims: 2,
+            init: 6,
+            iterations: 6,
+            seed: 9,
+            hyperparameters: HyperArg::Map,
+            out: Some(out.to_owned()),
+            quiet: true,
+            ..Args::new(base)
+        })
+        .expect("the run");
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let (alone, _db1) = server();
+    run(alone.base(), &dir.path().join("alone.csv"));
+    let (shared, _db2) = server();
+    run(shared.base(), &dir.path().join("other.csv")); // takes trial ids 1-12
+    run(shared.base(), &dir.path().join("shifted.csv"));
+    // every column but the trial ids (trial and incumbent)
+    let strip = |name: &str| -> Vec<Vec<String>> {
+        csv_rows(&dir.path().join(name))
+            .into_iter()
+            .map(|r| {
+                r.into_iter()
+                    .enumerate()
+                    .filter(|(k, _)| *k != 1 && *k != 7)
+                    .map(|(_, v)| v)
+                    .collect()
+            })
+            .collect()
+    };
+    let (a, b) = (strip("alone.csv"), strip("shifted.csv"));
+    assert!(
+        a.iter().any(|r| !r[11].is_empty()),
+        "some MC estimates: {a:?}"
+    );
+    assert_eq!(a, b);
+    alone.stop().unwrap();
+    shared.stop().unwrap();
+}

@@ -68,19 +68,23 @@ impl Mixture {
             .collect()
     }
 
-    /// EI over the mixture: the average of the particles' closed-form EIs (paper eq. 3).
+    /// EI over the mixture: the average of the particles' closed-form EIs (paper eq. 3). Each
+    /// particle's EIs are computed in its own parallel task; the average runs in particle order.
     pub fn expected_improvement(&self, points: MatRef<'_, f64>, incumbent: f64) -> Vec<f64> {
-        let p = self.predict_particles(points);
+        let per_particle: Vec<Vec<f64>> = self
+            .particles
+            .par_iter()
+            .map(|gp| {
+                let (mu, var) = gp.predict(points);
+                mu.iter()
+                    .zip(&var)
+                    .map(|(m, v)| expected_improvement(*m, v.sqrt(), incumbent))
+                    .collect()
+            })
+            .collect();
         let m = self.particles.len() as f64;
         (0..points.nrows())
-            .map(|j| {
-                p.means
-                    .iter()
-                    .zip(&p.variances)
-                    .map(|(mu, var)| expected_improvement(mu[j], var[j].sqrt(), incumbent))
-                    .sum::<f64>()
-                    / m
-            })
+            .map(|j| per_particle.iter().map(|ei| ei[j]).sum::<f64>() / m)
             .collect()
     }
 

@@ -126,7 +126,7 @@ pub struct Args {
     /// Model-based trials per run (default 140; 40 with --quick).
     #[arg(long)]
     pub iterations: Option<u32>,
-    /// Runs in parallel (default: the number of cores).
+    /// Runs in parallel (default: the number of cores plus one).
     #[arg(long)]
     pub jobs: Option<usize>,
     /// Run only part i of N of the run list (1-based), e.g. --shard 1/2 here and --shard 2/2
@@ -288,20 +288,17 @@ pub fn run(args: &Args) -> Result<Outcome> {
         bail!("no runs selected");
     }
 
-    let local = match &args.server {
-        Some(_) => None,
-        // One database per shard: shards may run at the same time on one machine.
-        None => Some(LocalServer::start(&args.out.join(
-            match args.shard.count {
+    let (server, local) = match &args.server {
+        Some(url) => (url.clone(), None),
+        None => {
+            // One database per shard: shards may run at the same time on one machine.
+            let db = match args.shard.count {
                 1 => "ubo.db".to_owned(),
                 n => format!("ubo-shard{}of{n}.db", args.shard.index),
-            },
-        ))?),
-    };
-    let server = match (&args.server, &local) {
-        (Some(url), _) => url.clone(),
-        (None, Some(l)) => l.base().to_owned(),
-        (None, None) => unreachable!("a local server is started without --server"),
+            };
+            let local = LocalServer::start(&args.out.join(db))?;
+            (local.base().to_owned(), Some(local))
+        }
     };
 
     let bar = optimize::progress_bar(todo.len() as u64 * u64::from(trials), args.quiet);
@@ -314,7 +311,9 @@ pub fn run(args: &Args) -> Result<Outcome> {
     }
     let jobs = args
         .jobs
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()))
+        // One more worker than cores: a run's simulation and HTTP time overlaps the others'
+        // engine time (the server's engine already uses every core).
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()) + 1)
         .clamp(1, todo.len().max(1));
     let next = AtomicUsize::new(0);
     let finished = AtomicUsize::new(0);
