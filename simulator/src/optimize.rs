@@ -414,9 +414,8 @@ pub fn run_with_progress(args: &Args, bar: &ProgressBar) -> Result<Summary> {
     // This process's share: the whole budget for a new study; for a joined one, what is left
     // (others may take part of it), or --init + --iterations when it has no budget.
     let limit = match (args.study, study.progress.budget_left) {
-        (None, _) => u64::from(args.init + args.iterations),
         (Some(_), Some(left)) => left,
-        (Some(_), None) => u64::from(args.init + args.iterations),
+        _ => u64::from(args.init + args.iterations),
     };
     if bar.length() == Some(0) {
         bar.set_length(limit);
@@ -428,7 +427,6 @@ pub fn run_with_progress(args: &Args, bar: &ProgressBar) -> Result<Summary> {
 
     let mut rows = Vec::with_capacity(limit as usize);
     let mut incumbent: Option<Incumbent> = None;
-    let mut mc: Option<McEstimate> = None;
     let mut estimates: HashMap<i64, McEstimate> = HashMap::new();
     for iteration in 1..=limit as u32 {
         let ask = client.post::<_, AskResponse>(
@@ -474,16 +472,12 @@ pub fn run_with_progress(args: &Args, bar: &ProgressBar) -> Result<Summary> {
             Strategy::Ubo => best.unscented,
             Strategy::Bo => best.observed,
         };
-        let changed = now.as_ref().map(|i| i.trial_id) != incumbent.as_ref().map(|i| i.trial_id);
-        if changed {
-            // The estimate of a trial depends only on it (and the seed): an incumbent that
-            // comes back is not sampled again.
-            mc = now.as_ref().map(|i| {
-                *estimates
-                    .entry(i.trial_id)
-                    .or_insert_with(|| monte_carlo(&sim, &i.unit, mc_seed(seed, &i.unit)))
-            });
-        }
+        // Sampled once per incumbent: the estimate depends only on its point and the seed.
+        let mc = now.as_ref().map(|i| {
+            *estimates
+                .entry(i.trial_id)
+                .or_insert_with(|| monte_carlo(&sim, &i.unit, mc_seed(seed, &i.unit)))
+        });
         incumbent = now;
         rows.push(Row {
             iteration,
@@ -509,9 +503,9 @@ pub fn run_with_progress(args: &Args, bar: &ProgressBar) -> Result<Summary> {
     write_csv(&out, &rows)?;
     Ok(Summary {
         study_id: sid,
+        mc: rows.last().and_then(|r| r.mc),
         rows,
         incumbent,
-        mc,
         out,
     })
 }

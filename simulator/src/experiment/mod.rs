@@ -189,7 +189,8 @@ impl Args {
                 .iter()
                 .map(|k| {
                     configuration(k).with_context(|| {
-                        format!("unknown configuration {k:?}: one of 2d-ubo-cp, 3d-ubo-nocp, 3d-ubo-cp, 3d-bo-cp")
+                        let keys: Vec<&str> = CONFIGURATIONS.iter().map(|c| c.key).collect();
+                        format!("unknown configuration {k:?}: one of {}", keys.join(", "))
                     })
                 })
                 .collect(),
@@ -211,6 +212,11 @@ impl RunSpec {
     /// `CONFIG-OBJECT-runR`, the CSV's stem.
     pub fn name(&self) -> String {
         format!("{}-{}-run{}", self.configuration.key, self.object, self.run)
+    }
+
+    /// The run's CSV in the runs directory `dir`.
+    pub fn csv(&self, dir: &Path) -> PathBuf {
+        dir.join(format!("{}.csv", self.name()))
     }
 
     /// Parses [`Self::name`].
@@ -283,7 +289,7 @@ pub fn run(args: &Args) -> Result<Outcome> {
     let trials = args.init() + args.iterations();
     let (todo, done): (Vec<RunSpec>, Vec<RunSpec>) = shard(plan(args)?, args.shard)
         .into_iter()
-        .partition(|r| !complete(&dir.join(format!("{}.csv", r.name())), trials));
+        .partition(|r| !complete(&r.csv(&dir), trials));
     if todo.is_empty() && done.is_empty() {
         bail!("no runs selected");
     }
@@ -375,7 +381,7 @@ fn run_one(args: &Args, spec: &RunSpec, server: &str, dir: &Path, bar: &Progress
         seed: u64::from(spec.run),
         hyperparameters: args.hyperparameters,
         measure: args.measure,
-        out: Some(dir.join(format!("{}.csv", spec.name()))),
+        out: Some(spec.csv(dir)),
         quiet: true,
         ..optimize::Args::new(server)
     };
