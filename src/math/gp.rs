@@ -4,6 +4,10 @@
 //! mu(x) = k(x, X) alpha, sigma^2(x) = k(x, x) - || L^-1 k(X, x) ||^2,
 //! log p(y | X) = -y^T alpha / 2 - sum_i log L_ii - n log(2 pi) / 2.
 //! Outputs are expected standardised by the caller; the prior mean is zero.
+//!
+//! Predictions run [`LANES`] points at a time, vectorised across the points: the cross-kernel
+//! block, the mean and the forward substitution L v = k(X, x) are all loops over the points of
+//! the block, in one function compiled for the widest vector unit the CPU has.
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::{cholesky_in_place, cholesky_in_place_scratch};
@@ -12,7 +16,7 @@ use faer::linalg::triangular_solve::{
 };
 use faer::{Mat, MatRef, Par};
 
-use super::kernel::{Matern52, PairwiseDifferences};
+use super::kernel::{Matern52, PairwiseDifferences, matern_profile};
 
 /// Relative jitters tried in turn when the Gram matrix is not numerically positive definite
 /// (duplicate points with tiny observation noise): each is multiplied by the signal variance.
@@ -21,16 +25,17 @@ const JITTERS: [f64; 5] = [0.0, 1e-10, 1e-8, 1e-6, 1e-4];
 /// The smallest accepted Cholesky pivot, relative to the signal variance.
 const MIN_PIVOT: f64 = 1e-12;
 
-/// Predictions are computed this many points at a time to bound memory.
-const CHUNK: usize = 256;
+/// Points predicted together (the width of the vectorised loops).
+const LANES: usize = 32;
 
 /// A GP conditioned on data for one set of hyperparameters.
 #[derive(Debug, Clone)]
 pub struct GaussianProcess {
     kernel: Matern52,
-    /// Training inputs scaled by sqrt(5) / l (see [`Matern52::scale`]).
-    x_scaled: Mat<f64>,
-    chol: Mat<f64>,
+    /// Training inputs scaled by sqrt(5) / l (see [`Matern52::scaled`]), row-major n x d.
+    x_scaled: Vec<f64>,
+    /// The rows of the Cholesky factor L, packed: row i holds L_i0 ..= L_ii.
+    chol_rows: Vec<f64>,
     alpha: Vec<f64>,
     log_likelihood: f64,
 }
@@ -137,10 +142,18 @@ impl GaussianProcess {
     ) -> Result<Self, NotPositiveDefinite> {
         assert_eq!(x.nrows(), y.len(), "one output per input row");
         let (chol, alpha, log_likelihood) = condition(diffs, y, &kernel, noise_variance)?;
+        let x_scaled = (0..x.nrows())
+            .flat_map(|i| (0..x.ncols()).map(move |k| (i, k)))
+            .map(|(i, k)| kernel.scaled(x[(i, k)], k))
+            .collect();
+        let chol_rows = (0..y.len())
+            .flat_map(|i| (0..=i).map(move |j| (i, j)))
+            .map(|(i, j)| chol[(i, j)])
+            .collect();
         Ok(Self {
-            x_scaled: kernel.scale(x),
+            x_scaled,
             kernel,
-            chol,
+            chol_rows,
             alpha,
             log_likelihood,
         })
@@ -157,23 +170,62 @@ impl GaussianProcess {
     /// Posterior means and variances of the latent function at the rows of `points`,
     /// written into `means` and `variances` (one entry per row).
     pub fn predict_into(&self, points: MatRef<'_, f64>, means: &mut [f64], variances: &mut [f64]) {
-        let s2 = self.kernel.signal_variance;
-        let mut start = 0;
-        while start < points.nrows() {
-            let len = CHUNK.min(points.nrows() - start);
-            let block = self.kernel.scale(points.subrows(start, len));
-            let mut cross = self.kernel.cross_scaled(&self.x_scaled, block.as_ref());
-            for j in 0..len {
-                let col = cross.col_as_slice(j);
-                means[start + j] = col.iter().zip(&self.alpha).map(|(k, a)| k * a).sum();
+        self.predict_blocks(points, means, Some(variances));
+    }
+
+    /// Posterior means alone: k(x, X) alpha, without the O(n^2) variance term.
+    pub fn predict_mean(&self, points: MatRef<'_, f64>) -> Vec<f64> {
+        let mut means = vec![0.0; points.nrows()];
+        self.predict_blocks(points, &mut means, None);
+        means
+    }
+
+    fn predict_blocks(
+        &self,
+        points: MatRef<'_, f64>,
+        means: &mut [f64],
+        mut variances: Option<&mut [f64]>,
+    ) {
+        let (m, d) = (points.nrows(), points.ncols());
+        let mut block = vec![[0.0; LANES]; d];
+        let mut work = vec![0.0; self.alpha.len() * LANES];
+        for start in (0..m).step_by(LANES) {
+            let len = LANES.min(m - start);
+            // A short last block repeats its last point.
+            for (k, coords) in block.iter_mut().enumerate() {
+                for (c, v) in coords.iter_mut().enumerate() {
+                    *v = self.kernel.scaled(points[(start + c.min(len - 1), k)], k);
+                }
             }
-            solve_lower_triangular_in_place(self.chol.as_ref(), cross.as_mut(), Par::Seq);
-            for j in 0..len {
-                let explained: f64 = cross.col_as_slice(j).iter().map(|v| v * v).sum();
-                variances[start + j] = (s2 - explained).max(1e-12 * s2);
+            let (mu, var) = self.predict_lanes(&block, &mut work, variances.is_some());
+            means[start..start + len].copy_from_slice(&mu[..len]);
+            if let Some(v) = variances.as_deref_mut() {
+                v[start..start + len].copy_from_slice(&var[..len]);
             }
-            start += len;
         }
+    }
+
+    /// [`predict_block`] compiled for the CPU's widest vector unit. The arithmetic is the same
+    /// on every path (fused multiply-adds are exact roundings everywhere), so every CPU gives
+    /// the same bits.
+    fn predict_lanes(
+        &self,
+        block: &[[f64; LANES]],
+        work: &mut [f64],
+        variance: bool,
+    ) -> ([f64; LANES], [f64; LANES]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F, checked just above.
+            return unsafe { predict_block_avx512(self, block, work, variance) };
+        }
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports AVX2 and FMA, checked just above.
+            return unsafe { predict_block_avx2(self, block, work, variance) };
+        }
+        predict_block(self, block, work, variance)
     }
 
     /// Posterior means and variances at the rows of `points`.
@@ -183,6 +235,92 @@ impl GaussianProcess {
         self.predict_into(points, &mut means, &mut variances);
         (means, variances)
     }
+}
+
+/// Means and variances at a block of points given by their scaled coordinates
+/// (`block[k][c]` is coordinate k of point c): k_c = k(X, x_c), mu_c = k_c . alpha, then
+/// v_c = L^-1 k_c by forward substitution and sigma_c^2 = s2 - |v_c|^2 (floored at 1e-12 s2).
+/// `work` (n * LANES) holds k and then v, training point by training point. Without `variance`
+/// the substitution is skipped and the variances are returned as zeros.
+#[inline(always)]
+fn predict_block(
+    gp: &GaussianProcess,
+    block: &[[f64; LANES]],
+    work: &mut [f64],
+    variance: bool,
+) -> ([f64; LANES], [f64; LANES]) {
+    let d = block.len();
+    let s2 = gp.kernel.signal_variance;
+    for (row, x) in work
+        .chunks_exact_mut(LANES)
+        .zip(gp.x_scaled.chunks_exact(d))
+    {
+        let mut r2 = [0.0; LANES];
+        for (xk, coords) in x.iter().zip(block) {
+            for (acc, b) in r2.iter_mut().zip(coords) {
+                let t = xk - b;
+                *acc += t * t;
+            }
+        }
+        row.copy_from_slice(&r2);
+    }
+    matern_profile(work, s2);
+
+    let mut mean = [0.0; LANES];
+    for (row, a) in work.chunks_exact(LANES).zip(&gp.alpha) {
+        for (m, k) in mean.iter_mut().zip(row) {
+            *m = a.mul_add(*k, *m);
+        }
+    }
+
+    if !variance {
+        return (mean, [0.0; LANES]);
+    }
+    let mut explained = [0.0; LANES];
+    let mut packed = gp.chol_rows.as_slice();
+    for i in 0..gp.alpha.len() {
+        let (l_row, rest) = packed.split_at(i + 1);
+        packed = rest;
+        let (solved, current) = work.split_at_mut(i * LANES);
+        let row = &mut current[..LANES];
+        let mut acc = [0.0; LANES];
+        acc.copy_from_slice(row);
+        for (l, v) in l_row[..i].iter().zip(solved.chunks_exact(LANES)) {
+            for (a, vc) in acc.iter_mut().zip(v) {
+                *a = (-l).mul_add(*vc, *a);
+            }
+        }
+        let inverse_pivot = 1.0 / l_row[i];
+        for ((out, a), e) in row.iter_mut().zip(&acc).zip(explained.iter_mut()) {
+            let v = a * inverse_pivot;
+            *out = v;
+            *e = v.mul_add(v, *e);
+        }
+    }
+    let variance = explained.map(|e| (s2 - e).max(1e-12 * s2));
+    (mean, variance)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+fn predict_block_avx512(
+    gp: &GaussianProcess,
+    block: &[[f64; LANES]],
+    work: &mut [f64],
+    variance: bool,
+) -> ([f64; LANES], [f64; LANES]) {
+    predict_block(gp, block, work, variance)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn predict_block_avx2(
+    gp: &GaussianProcess,
+    block: &[[f64; LANES]],
+    work: &mut [f64],
+    variance: bool,
+) -> ([f64; LANES], [f64; LANES]) {
+    predict_block(gp, block, work, variance)
 }
 
 #[cfg(test)]
@@ -270,7 +408,8 @@ mod tests {
         let gp = GaussianProcess::fit(x.as_ref(), &y, kernel, 1e-6).unwrap();
         let p = Mat::from_fn(600, 3, |i, j| ((i * 31 + j * 11) % 97) as f64 / 97.0);
         let (mu, var) = gp.predict(p.as_ref());
-        for i in [0, 255, 256, 599] {
+        assert_eq!(gp.predict_mean(p.as_ref()), mu);
+        for i in [0, 31, 32, 255, 256, 599] {
             let (m1, v1) = gp.predict(p.subrows(i, 1));
             assert_eq!(mu[i], m1[0]);
             assert!((var[i] - v1[0]).abs() < 1e-14);

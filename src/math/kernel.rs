@@ -46,32 +46,10 @@ impl Matern52 {
         self.of_distance((5.0 * r2).sqrt())
     }
 
-    /// Rows of `points` (n x d) multiplied by sqrt(5) / l, so that r is a plain Euclidean distance.
-    pub fn scale(&self, points: MatRef<'_, f64>) -> Mat<f64> {
-        Mat::from_fn(points.nrows(), points.ncols(), |i, k| {
-            points[(i, k)] * 5f64.sqrt() / self.length_scales[k]
-        })
-    }
-
-    /// The cross-covariance between pre-scaled rows of `a` (na x d) and `b` (nb x d): na x nb,
-    /// computed a column (one row of `b`) at a time over contiguous slices.
-    pub fn cross_scaled(&self, a: &Mat<f64>, b: MatRef<'_, f64>) -> Mat<f64> {
-        let (na, nb, d) = (a.nrows(), b.nrows(), a.ncols());
-        let a_cols: Vec<&[f64]> = (0..d).map(|k| a.col_as_slice(k)).collect();
-        let mut out = Mat::<f64>::zeros(na, nb);
-        let mut row = vec![0.0; d];
-        for j in 0..nb {
-            row.iter_mut().enumerate().for_each(|(k, v)| *v = b[(j, k)]);
-            let col = out.col_as_slice_mut(j);
-            for (ak, bk) in a_cols.iter().zip(&row) {
-                for (o, x) in col.iter_mut().zip(ak.iter()) {
-                    let t = x - bk;
-                    *o += t * t;
-                }
-            }
-            self.of_squared_distances(col);
-        }
-        out
+    /// Coordinate `k` of a point scaled by sqrt(5) / l_k, so that r is a plain Euclidean distance.
+    #[inline]
+    pub fn scaled(&self, value: f64, k: usize) -> f64 {
+        value * 5f64.sqrt() / self.length_scales[k]
     }
 }
 
@@ -138,9 +116,10 @@ impl PairwiseDifferences {
     }
 }
 
-/// s2 (1 + r + r^2 / 3) exp(-r) with r = sqrt(v), in place.
+/// s2 (1 + r + r^2 / 3) exp(-r) with r = sqrt(v), in place. Inlined into callers compiled for
+/// wider vector units (see [`Matern52::of_squared_distances`] and the GP's block predictor).
 #[inline(always)]
-fn matern_profile(values: &mut [f64], signal_variance: f64) {
+pub(crate) fn matern_profile(values: &mut [f64], signal_variance: f64) {
     for v in values.iter_mut() {
         let r = v.sqrt();
         *v = signal_variance * (1.0 + r + r * r * (1.0 / 3.0)) * exp_nonpositive(-r);
@@ -237,12 +216,10 @@ mod tests {
     }
 
     #[test]
-    fn gram_and_cross_agree_with_pointwise_values() {
+    fn gram_agrees_with_pointwise_values() {
         let k = kernel();
         let x = Mat::from_fn(5, 2, |i, j| ((i * 7 + j * 3) % 11) as f64 / 11.0);
         let gram = PairwiseDifferences::new(x.as_ref()).gram(&k, 0.25);
-        let xs = k.scale(x.as_ref());
-        let cross = k.cross_scaled(&xs, xs.as_ref());
         for i in 0..5 {
             for j in 0..5 {
                 let a: Vec<f64> = (0..2).map(|c| x[(i, c)]).collect();
@@ -250,7 +227,6 @@ mod tests {
                 let v = k.value(&a, &b);
                 let diag = if i == j { 0.25 } else { 0.0 };
                 assert!((gram[(i, j)] - v - diag).abs() < 1e-13);
-                assert!((cross[(i, j)] - v).abs() < 1e-13);
             }
         }
     }

@@ -5,9 +5,11 @@
 //! the global stage here alone spends that many, and the local stage comes on top.
 
 use faer::Mat;
+use faer::linalg::solvers::Solve;
 use rand::Rng;
 
 use super::design::latin_hypercube;
+use super::distance;
 
 /// Effort of [`maximise_unit_cube`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -16,7 +18,8 @@ pub struct MaximiserSettings {
     pub global_per_dim: usize,
     /// How many of the best global points start a local search.
     pub local_starts: usize,
-    /// Local search stops when its step falls below this (unit-cube units) ...
+    /// Local search stops when its step falls below this (unit-cube units), when its quadratic
+    /// model says it has converged (see [`compass_search`]) ...
     pub min_step: f64,
     /// ... or after this many rounds.
     pub max_rounds: usize,
@@ -38,10 +41,51 @@ pub fn to_matrix(points: &[Vec<f64>], dims: usize) -> Mat<f64> {
     Mat::from_fn(points.len(), dims, |i, k| points[i][k])
 }
 
-/// Batched compass search, maximising. Every round evaluates the 2d axis neighbours of every
-/// still-active start in one call of `f`; a start moves to its best neighbour when that improves,
-/// otherwise halves its step. Coordinates are clamped to `[lower, upper]`.
-/// Returns each start's final point and value.
+/// A start of [`compass_search`].
+struct Search {
+    x: Vec<f64>,
+    value: f64,
+    step: f64,
+    converged: bool,
+}
+
+/// Relative gain below which the quadratic model calls a search converged.
+const CONVERGED_GAIN: f64 = 1e-7;
+
+/// The quadratic model of `f` around a point from its stencil values, in units of the step s:
+/// gradient g_k = (f(x + s e_k) - f(x - s e_k)) / 2, Hessian diagonal
+/// H_kk = f(x + s e_k) + f(x - s e_k) - 2 f(x), off the diagonal
+/// H_ij = f(x + s e_i + s e_j) - f(x + s e_i) - f(x + s e_j) + f(x). Where -H is positive
+/// definite, returns the Newton step -H^-1 g and its predicted gain g^T (-H)^-1 g / 2.
+fn newton_step(f0: f64, axes: &[f64], pairs: &[f64], d: usize) -> Option<(Vec<f64>, f64)> {
+    let mut neg_hessian = Mat::<f64>::zeros(d, d);
+    let mut p = 0;
+    for i in 0..d {
+        neg_hessian[(i, i)] = 2.0 * f0 - axes[2 * i] - axes[2 * i + 1];
+        for j in 0..i {
+            let h = pairs[p] - axes[2 * i] - axes[2 * j] + f0;
+            neg_hessian[(i, j)] = -h;
+            neg_hessian[(j, i)] = -h;
+            p += 1;
+        }
+    }
+    let gradient = Mat::from_fn(d, 1, |k, _| 0.5 * (axes[2 * k] - axes[2 * k + 1]));
+    let step = neg_hessian.llt(faer::Side::Lower).ok()?.solve(&gradient);
+    let gain = 0.5 * (0..d).map(|k| gradient[(k, 0)] * step[(k, 0)]).sum::<f64>();
+    Some(((0..d).map(|k| step[(k, 0)]).collect(), gain))
+}
+
+/// Batched compass search with a Newton step, maximising. Every round evaluates, in one call of
+/// `f`, the stencil of every active start: its 2d axis neighbours x +- s e_k and, when they all
+/// lie inside the box, the d (d - 1) / 2 points x + s e_i + s e_j, which complete a quadratic
+/// model (see [`newton_step`]). Where the model is concave, a second call evaluates its vertex
+/// (the Newton step, shortened to at most s on every axis). A start moves to the best of these
+/// points when it improves on f(x), otherwise it halves its step. It stops when its step falls
+/// below `min_step`; when, without a move to a neighbour, the vertex lies within s / 2 of x on
+/// every axis and the predicted gain is below [`CONVERGED_GAIN`] |f(x)|; or when it comes within
+/// `min_step` (per axis, relative to the box) of a point another start holds at least as well.
+/// Coordinates are clamped to `[lower, upper]`; a start whose stencil leaves the box is moved
+/// by compass steps alone. Returns each start's final point and value.
 pub fn compass_search(
     f: &mut impl FnMut(&[Vec<f64>]) -> Vec<f64>,
     starts: Vec<(Vec<f64>, f64)>,
@@ -52,49 +96,127 @@ pub fn compass_search(
     max_rounds: usize,
 ) -> Vec<(Vec<f64>, f64)> {
     let d = lower.len();
-    let mut state: Vec<(Vec<f64>, f64, f64)> = starts
+    let mut state: Vec<Search> = starts
         .into_iter()
-        .map(|(x, v)| (x, v, initial_step))
+        .map(|(x, value)| Search {
+            x,
+            value,
+            step: initial_step,
+            converged: false,
+        })
         .collect();
+    let offset = |x: &[f64], step: f64, moves: &[(usize, f64)]| {
+        let mut c = x.to_vec();
+        for &(k, t) in moves {
+            c[k] += t * step * (upper[k] - lower[k]);
+        }
+        c
+    };
+    let inside = |x: &[f64]| (0..d).all(|k| (lower[k]..=upper[k]).contains(&x[k]));
+    let clamp = |mut x: Vec<f64>| {
+        for ((c, lo), hi) in x.iter_mut().zip(lower).zip(upper) {
+            *c = c.clamp(*lo, *hi);
+        }
+        x
+    };
     for _ in 0..max_rounds {
         let active: Vec<usize> = (0..state.len())
-            .filter(|&i| state[i].2 >= min_step)
+            .filter(|&i| !state[i].converged && state[i].step >= min_step)
             .collect();
         if active.is_empty() {
             break;
         }
-        let mut candidates = Vec::with_capacity(active.len() * 2 * d);
+        // Stencils: [start, count) ranges into one batch; axis points first, then pairs.
+        let mut stencil = Vec::new();
+        let mut ranges = Vec::with_capacity(active.len());
         for &i in &active {
-            let (x, _, step) = &state[i];
-            for k in 0..d {
-                for sign in [1.0, -1.0] {
-                    let mut c = x.clone();
-                    let width = upper[k] - lower[k];
-                    c[k] = (c[k] + sign * step * width).clamp(lower[k], upper[k]);
-                    candidates.push(c);
+            let s = &state[i];
+            let begin = stencil.len();
+            let axes: Vec<Vec<f64>> = (0..d)
+                .flat_map(|k| [1.0, -1.0].map(|sign| offset(&s.x, s.step, &[(k, sign)])))
+                .collect();
+            let modelled = axes.iter().all(|a| inside(a));
+            stencil.extend(axes.into_iter().map(clamp));
+            if modelled {
+                for a in 0..d {
+                    for b in 0..a {
+                        stencil.push(offset(&s.x, s.step, &[(a, 1.0), (b, 1.0)]));
+                    }
+                }
+            }
+            ranges.push((begin, modelled));
+        }
+        let values = f(&stencil);
+
+        let mut vertices = Vec::new();
+        let mut models = Vec::with_capacity(active.len());
+        for (slot, &i) in active.iter().enumerate() {
+            let s = &state[i];
+            let (begin, modelled) = ranges[slot];
+            let model = modelled
+                .then(|| {
+                    let axes = &values[begin..begin + 2 * d];
+                    let pairs = &values[begin + 2 * d..begin + 2 * d + d * (d - 1) / 2];
+                    newton_step(s.value, axes, pairs, d)
+                })
+                .flatten();
+            models.push(model.map(|(step, gain)| {
+                let longest = step.iter().fold(0.0f64, |m, t| m.max(t.abs()));
+                let shorten = 1.0 / longest.max(1.0);
+                let moves: Vec<(usize, f64)> =
+                    step.iter().map(|t| t * shorten).enumerate().collect();
+                vertices.push(clamp(offset(&s.x, s.step, &moves)));
+                let converged = longest <= 0.5 && gain <= CONVERGED_GAIN * s.value.abs();
+                (vertices.len() - 1, converged)
+            }));
+        }
+        let vertex_values = if vertices.is_empty() {
+            Vec::new()
+        } else {
+            f(&vertices)
+        };
+
+        for (slot, &i) in active.iter().enumerate() {
+            let begin = ranges[slot].0;
+            let (best, value) = values[begin..begin + 2 * d].iter().enumerate().fold(
+                (0, f64::NEG_INFINITY),
+                |acc, (j, v)| {
+                    if *v > acc.1 { (j, *v) } else { acc }
+                },
+            );
+            let s = &mut state[i];
+            let vertex = models[slot].map(|(at, converged)| (at, vertex_values[at], converged));
+            let converged = vertex.is_some_and(|(_, _, converged)| converged);
+            match vertex {
+                Some((at, v, _)) if v > value.max(s.value) => {
+                    s.x = vertices[at].clone();
+                    s.value = v;
+                    s.converged = converged;
+                }
+                _ if value > s.value => {
+                    s.x = stencil[begin + best].clone();
+                    s.value = value;
+                }
+                _ => {
+                    s.step *= 0.5;
+                    s.converged = converged;
                 }
             }
         }
-        let values = f(&candidates);
-        for (slot, &i) in active.iter().enumerate() {
-            let group = &values[slot * 2 * d..(slot + 1) * 2 * d];
-            let (best, &value) =
-                group
-                    .iter()
-                    .enumerate()
-                    .fold((0, &f64::NEG_INFINITY), |acc, (j, v)| {
-                        if *v > *acc.1 { (j, v) } else { acc }
-                    });
-            let s = &mut state[i];
-            if value > s.1 {
-                s.0 = candidates[slot * 2 * d + best].clone();
-                s.1 = value;
-            } else {
-                s.2 *= 0.5;
+        // A start that reached a point another start holds (at least as well) adds nothing.
+        for i in 0..state.len() {
+            let duplicate = (0..i).any(|j| {
+                let close = (0..d).all(|k| {
+                    (state[j].x[k] - state[i].x[k]).abs() < min_step * (upper[k] - lower[k])
+                });
+                close && state[j].value >= state[i].value
+            });
+            if duplicate {
+                state[i].converged = true;
             }
         }
     }
-    state.into_iter().map(|(x, v, _)| (x, v)).collect()
+    state.into_iter().map(|s| (s.x, s.value)).collect()
 }
 
 /// Candidate points of a global stage and their values.
@@ -149,14 +271,9 @@ pub fn refine(
         if starts.len() == settings.local_starts {
             break;
         }
-        let far = starts.iter().all(|(s, _)| {
-            s.iter()
-                .zip(&points[i])
-                .map(|(a, b)| (a - b).powi(2))
-                .sum::<f64>()
-                .sqrt()
-                > spacing
-        });
+        let far = starts
+            .iter()
+            .all(|(s, _)| distance(s, &points[i]) > spacing);
         if far {
             starts.push((points[i].clone(), values[i]));
         }
@@ -289,6 +406,31 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// A narrow diagonal ridge, which plain compass search climbs in many short axis moves.
+    #[test]
+    fn compass_search_climbs_a_diagonal_ridge() {
+        let peak = [0.62, 0.55];
+        let ridge = |x: &[f64]| {
+            let (u, v) = (x[0] - peak[0], x[1] - peak[1]);
+            1.0 - 200.0 * (u - v).powi(2) - 2.0 * (u + v).powi(2)
+        };
+        let mut evaluations = 0;
+        let mut f = |pts: &[Vec<f64>]| {
+            evaluations += pts.len();
+            pts.iter().map(|p| ridge(p)).collect::<Vec<f64>>()
+        };
+        let starts = vec![
+            (vec![0.2, 0.1], ridge(&[0.2, 0.1])),
+            (vec![0.9, 0.8], ridge(&[0.9, 0.8])),
+        ];
+        let found = compass_search(&mut f, starts, &[0.0; 2], &[1.0; 2], 0.05, 1e-6, 200);
+        for (x, v) in &found {
+            assert!(1.0 - v < 1e-6, "value {v} at {x:?}");
+            assert!(distance(x, &peak) < 1e-3, "{x:?}");
+        }
+        assert!(evaluations < 400, "{evaluations} evaluations");
     }
 
     #[test]

@@ -59,12 +59,16 @@ impl Mixture {
             .unzip()
     }
 
-    /// The mixture mean alone.
+    /// The mixture mean alone (no variances computed).
     pub fn mean(&self, points: MatRef<'_, f64>) -> Vec<f64> {
-        let p = self.predict_particles(points);
+        let means: Vec<Vec<f64>> = self
+            .particles
+            .par_iter()
+            .map(|gp| gp.predict_mean(points))
+            .collect();
         let m = self.particles.len() as f64;
         (0..points.nrows())
-            .map(|j| p.means.iter().map(|mu| mu[j]).sum::<f64>() / m)
+            .map(|j| means.iter().map(|mu| mu[j]).sum::<f64>() / m)
             .collect()
     }
 

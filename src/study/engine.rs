@@ -17,7 +17,7 @@ use crate::math::kernel::PairwiseDifferences;
 use crate::math::lattice::unscented_lattice_stage;
 use crate::math::maximise::{MaximiserSettings, refine, to_matrix};
 use crate::math::mixture::Mixture;
-use crate::math::{mix_seed, seeded_rng};
+use crate::math::{distance, mix_seed, seeded_rng};
 
 /// One modelled observation: a unit-cube point and its model target (quality, or penalised
 /// collision; see [`super::outcome::Outcome::target`]).
@@ -574,12 +574,4 @@ fn argmax(values: &[f64]) -> usize {
         .iter()
         .enumerate()
         .fold(0, |best, (i, v)| if *v > values[best] { i } else { best })
-}
-
-fn distance(a: &[f64], b: &[f64]) -> f64 {
-    a.iter()
-        .zip(b)
-        .map(|(p, q)| (p - q).powi(2))
-        .sum::<f64>()
-        .sqrt()
 }
