@@ -383,6 +383,40 @@ mod tests {
         assert!((gp.log_likelihood() - ll).abs() < 1e-10);
     }
 
+    /// The vectorised paths (AVX-512, AVX2 + FMA, where the CPU has them) give the bits of the
+    /// portable one.
+    #[test]
+    fn every_code_path_gives_the_same_bits() {
+        let kernel = Matern52 {
+            length_scales: vec![0.3, 0.6, 0.4],
+            signal_variance: 1.3,
+        };
+        let x = Mat::from_fn(45, 3, |i, j| ((i * 13 + j * 7) % 29) as f64 / 29.0);
+        let y: Vec<f64> = (0..45).map(|i| (i as f64 * 0.7).sin()).collect();
+        let gp = GaussianProcess::fit(x.as_ref(), &y, kernel.clone(), 1e-8).unwrap();
+        let block: Vec<[f64; LANES]> = (0..3)
+            .map(|k| std::array::from_fn(|c| kernel.scaled(((c * 5 + k) % 17) as f64 / 17.0, k)))
+            .collect();
+        let mut work = vec![0.0; 45 * LANES];
+        let portable = predict_block(&gp, &block, &mut work, true);
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                // SAFETY: the CPU supports AVX2 and FMA, checked just above.
+                let avx2 = unsafe { predict_block_avx2(&gp, &block, &mut work, true) };
+                assert_eq!(avx2, portable);
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU supports AVX-512F, checked just above.
+                let avx512 = unsafe { predict_block_avx512(&gp, &block, &mut work, true) };
+                assert_eq!(avx512, portable);
+            }
+        }
+        assert_eq!(gp.predict_lanes(&block, &mut work, true), portable);
+    }
+
     #[test]
     fn duplicate_points_are_safe() {
         let kernel = Matern52 {

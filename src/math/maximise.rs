@@ -126,7 +126,7 @@ pub fn compass_search(
         if active.is_empty() {
             break;
         }
-        // Stencils: [start, count) ranges into one batch; axis points first, then pairs.
+        // Every start's stencil in one batch: its 2d axis points, then (when modelled) its pairs.
         let mut stencil = Vec::new();
         let mut ranges = Vec::with_capacity(active.len());
         for &i in &active {
@@ -153,10 +153,11 @@ pub fn compass_search(
         for (slot, &i) in active.iter().enumerate() {
             let s = &state[i];
             let (begin, modelled) = ranges[slot];
-            let model = modelled
+            let end = begin + 2 * d + d * (d - 1) / 2;
+            // Excluded points (minus infinity) leave no model.
+            let model = (modelled && values[begin..end].iter().all(|v| v.is_finite()))
                 .then(|| {
-                    let axes = &values[begin..begin + 2 * d];
-                    let pairs = &values[begin + 2 * d..begin + 2 * d + d * (d - 1) / 2];
+                    let (axes, pairs) = values[begin..end].split_at(2 * d);
                     newton_step(s.value, axes, pairs, d)
                 })
                 .flatten();
