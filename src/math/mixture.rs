@@ -59,37 +59,34 @@ impl Mixture {
             .unzip()
     }
 
-    /// The mixture mean alone (no variances computed).
-    pub fn mean(&self, points: MatRef<'_, f64>) -> Vec<f64> {
-        let means: Vec<Vec<f64>> = self
-            .particles
-            .par_iter()
-            .map(|gp| gp.predict_mean(points))
-            .collect();
+    /// The average over the particles of `value` (one entry per point): each particle's values
+    /// are computed in its own parallel task, the average runs in particle order.
+    fn average(
+        &self,
+        points: usize,
+        value: impl Fn(&GaussianProcess) -> Vec<f64> + Sync + Send,
+    ) -> Vec<f64> {
+        let per_particle: Vec<Vec<f64>> = self.particles.par_iter().map(value).collect();
         let m = self.particles.len() as f64;
-        (0..points.nrows())
-            .map(|j| means.iter().map(|mu| mu[j]).sum::<f64>() / m)
+        (0..points)
+            .map(|j| per_particle.iter().map(|v| v[j]).sum::<f64>() / m)
             .collect()
     }
 
-    /// EI over the mixture: the average of the particles' closed-form EIs (paper eq. 3). Each
-    /// particle's EIs are computed in its own parallel task; the average runs in particle order.
+    /// The mixture mean alone (no variances computed).
+    pub fn mean(&self, points: MatRef<'_, f64>) -> Vec<f64> {
+        self.average(points.nrows(), |gp| gp.predict_mean(points))
+    }
+
+    /// EI over the mixture: the average of the particles' closed-form EIs (paper eq. 3).
     pub fn expected_improvement(&self, points: MatRef<'_, f64>, incumbent: f64) -> Vec<f64> {
-        let per_particle: Vec<Vec<f64>> = self
-            .particles
-            .par_iter()
-            .map(|gp| {
-                let (mu, var) = gp.predict(points);
-                mu.iter()
-                    .zip(&var)
-                    .map(|(m, v)| expected_improvement(*m, v.sqrt(), incumbent))
-                    .collect()
-            })
-            .collect();
-        let m = self.particles.len() as f64;
-        (0..points.nrows())
-            .map(|j| per_particle.iter().map(|ei| ei[j]).sum::<f64>() / m)
-            .collect()
+        self.average(points.nrows(), |gp| {
+            let (mu, var) = gp.predict(points);
+            mu.iter()
+                .zip(&var)
+                .map(|(m, v)| expected_improvement(*m, v.sqrt(), incumbent))
+                .collect()
+        })
     }
 
     /// UEI(x) = sum_i w_i EI(x(i)) over the sigma points of x (paper eq. 7).
