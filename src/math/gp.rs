@@ -206,7 +206,7 @@ impl GaussianProcess {
     }
 
     /// [`predict_block`] compiled for the CPU's widest vector unit. The arithmetic is the same
-    /// on every path (fused multiply-adds are exact roundings everywhere), so every CPU gives
+    /// on every path (fused multiply-adds are exact roundings everywhere), so every path gives
     /// the same bits.
     fn predict_lanes(
         &self,
