@@ -3,16 +3,45 @@
 use faer::{Mat, MatRef};
 
 use super::normal;
+use super::simd::{Isa, multiversion};
 
 /// EI for maximisation of a Gaussian prediction N(mean, sd^2) over `incumbent` (paper eq. 3):
 /// (mean - y*) Phi(z) + sd phi(z), z = (mean - y*) / sd; max(0, mean - y*) when sd = 0.
+/// Branch-free, so that [`expected_improvements`] vectorises.
+#[inline(always)]
 pub fn expected_improvement(mean: f64, sd: f64, incumbent: f64) -> f64 {
     let gap = mean - incumbent;
-    if sd <= 0.0 {
-        return gap.max(0.0);
+    let positive = sd > 0.0;
+    let sd_or_one = if positive { sd } else { 1.0 };
+    let z = gap / sd_or_one;
+    let ei = gap.mul_add(normal::cdf(z), sd_or_one * normal::pdf(z));
+    if positive { ei.max(0.0) } else { gap.max(0.0) }
+}
+
+/// EI at many predictions: entry j is [`expected_improvement`] of `means[j]` and
+/// `sqrt(variances[j])`, computed on the widest vector unit (same bits on every one).
+pub fn expected_improvements(means: &[f64], variances: &[f64], incumbent: f64) -> Vec<f64> {
+    let mut out = vec![0.0; means.len()];
+    expected_improvements_on(Isa::widest(), means, variances, incumbent, &mut out);
+    out
+}
+
+#[inline(always)]
+fn expected_improvements_into(means: &[f64], variances: &[f64], incumbent: f64, out: &mut [f64]) {
+    assert_eq!(means.len(), variances.len(), "one variance per mean");
+    for ((o, mean), variance) in out.iter_mut().zip(means).zip(variances) {
+        *o = expected_improvement(*mean, variance.sqrt(), incumbent);
     }
-    let z = gap / sd;
-    (gap * normal::cdf(z) + sd * normal::pdf(z)).max(0.0)
+}
+
+multiversion! {
+    /// [`expected_improvements_into`] on an instruction set.
+    fn expected_improvements_on(
+        means: &[f64],
+        variances: &[f64],
+        incumbent: f64,
+        out: &mut [f64],
+    ) => expected_improvements_into;
 }
 
 /// The 2d + 1 sigma points of the unscented transform for input noise N(0, diag(sd^2)),
@@ -137,5 +166,21 @@ mod tests {
             );
         }
         assert_eq!(expected_improvement(2.0, 0.0, 1.5), 0.5);
+    }
+
+    /// Every instruction set gives the portable loop's bits, over both tails, z = 0 and sd = 0.
+    #[test]
+    fn every_code_path_gives_the_same_expected_improvements() {
+        let means: Vec<f64> = (0..203).map(|i| (i as f64 - 101.0) * 0.37).collect();
+        let variances: Vec<f64> = (0..203).map(|i| ((i * 7) % 11) as f64 * 0.09).collect();
+        let mut portable = vec![0.0; means.len()];
+        expected_improvements_into(&means, &variances, 0.5, &mut portable);
+        assert!(portable.iter().all(|v| v.is_finite() && *v >= 0.0));
+        for isa in Isa::available() {
+            let mut path = vec![0.0; means.len()];
+            expected_improvements_on(isa, &means, &variances, 0.5, &mut path);
+            assert_eq!(path, portable, "{isa:?}");
+        }
+        assert_eq!(expected_improvements(&[2.0], &[0.0], 1.5), [0.5]);
     }
 }

@@ -17,6 +17,7 @@ use faer::linalg::triangular_solve::{
 use faer::{Mat, MatRef, Par};
 
 use super::kernel::{Matern52, PairwiseDifferences, matern_profile};
+use super::simd::{Isa, multiversion};
 
 /// Relative jitters tried in turn when the Gram matrix is not numerically positive definite
 /// (duplicate points with tiny observation noise): each is multiplied by the signal variance.
@@ -28,11 +29,21 @@ const MIN_PIVOT: f64 = 1e-12;
 /// Points predicted together (the width of the vectorised loops).
 const LANES: usize = 32;
 
+/// One value per point of a block, aligned to a cache line (64 bytes, also the width of an
+/// AVX-512 register) so that no vector load or store splits a cache line.
+#[derive(Debug, Clone, Copy)]
+#[repr(C, align(64))]
+struct Lanes([f64; LANES]);
+
+impl Lanes {
+    const ZERO: Lanes = Lanes([0.0; LANES]);
+}
+
 /// A GP conditioned on data for one set of hyperparameters.
 #[derive(Debug, Clone)]
 pub struct GaussianProcess {
     kernel: Matern52,
-    /// Training inputs scaled by sqrt(5) / l (see [`Matern52::scaled`]), row-major n x d.
+    /// Training inputs scaled by sqrt(5) / l (see [`Matern52::scale_factors`]), row-major n x d.
     x_scaled: Vec<f64>,
     /// The rows of the Cholesky factor L, packed: row i holds L_i0 ..= L_ii.
     chol_rows: Vec<f64>,
@@ -142,9 +153,10 @@ impl GaussianProcess {
     ) -> Result<Self, NotPositiveDefinite> {
         assert_eq!(x.nrows(), y.len(), "one output per input row");
         let (chol, alpha, log_likelihood) = condition(diffs, y, &kernel, noise_variance)?;
+        let factors = kernel.scale_factors();
         let x_scaled = (0..x.nrows())
             .flat_map(|i| (0..x.ncols()).map(move |k| (i, k)))
-            .map(|(i, k)| kernel.scaled(x[(i, k)], k))
+            .map(|(i, k)| x[(i, k)] * factors[k])
             .collect();
         let chol_rows = (0..y.len())
             .flat_map(|i| (0..=i).map(move |j| (i, j)))
@@ -187,45 +199,24 @@ impl GaussianProcess {
         mut variances: Option<&mut [f64]>,
     ) {
         let (m, d) = (points.nrows(), points.ncols());
-        let mut block = vec![[0.0; LANES]; d];
-        let mut work = vec![0.0; self.alpha.len() * LANES];
+        let mut block = vec![Lanes::ZERO; d];
+        let mut work = vec![Lanes::ZERO; self.alpha.len()];
+        let isa = Isa::widest();
+        let factors = self.kernel.scale_factors();
         for start in (0..m).step_by(LANES) {
             let len = LANES.min(m - start);
             // A short last block repeats its last point.
-            for (k, coords) in block.iter_mut().enumerate() {
-                for (c, v) in coords.iter_mut().enumerate() {
-                    *v = self.kernel.scaled(points[(start + c.min(len - 1), k)], k);
+            for ((k, coords), factor) in block.iter_mut().enumerate().zip(&factors) {
+                for (c, v) in coords.0.iter_mut().enumerate() {
+                    *v = points[(start + c.min(len - 1), k)] * factor;
                 }
             }
-            let (mu, var) = self.predict_lanes(&block, &mut work, variances.is_some());
+            let (mu, var) = predict_block_on(isa, self, &block, &mut work, variances.is_some());
             means[start..start + len].copy_from_slice(&mu[..len]);
             if let Some(v) = variances.as_deref_mut() {
                 v[start..start + len].copy_from_slice(&var[..len]);
             }
         }
-    }
-
-    /// [`predict_block`] compiled for the CPU's widest vector unit. The arithmetic is the same
-    /// on every path (fused multiply-adds are exact roundings everywhere), so every path gives
-    /// the same bits.
-    fn predict_lanes(
-        &self,
-        block: &[[f64; LANES]],
-        work: &mut [f64],
-        variance: bool,
-    ) -> ([f64; LANES], [f64; LANES]) {
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F, checked just above.
-            return unsafe { predict_block_avx512(self, block, work, variance) };
-        }
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            // SAFETY: the CPU supports AVX2 and FMA, checked just above.
-            return unsafe { predict_block_avx2(self, block, work, variance) };
-        }
-        predict_block(self, block, work, variance)
     }
 
     /// Posterior means and variances at the rows of `points`.
@@ -238,37 +229,36 @@ impl GaussianProcess {
 }
 
 /// Means and variances at a block of points given by their scaled coordinates
-/// (`block[k][c]` is coordinate k of point c): k_c = k(X, x_c), mu_c = k_c . alpha, then
+/// (`block[k].0[c]` is coordinate k of point c): k_c = k(X, x_c), mu_c = k_c . alpha, then
 /// v_c = L^-1 k_c by forward substitution and sigma_c^2 = s2 - |v_c|^2 (floored at 1e-12 s2).
-/// `work` (n * LANES) holds k and then v, training point by training point. Without `variance`
-/// the substitution is skipped and the variances are returned as zeros.
+/// `work` (one row per training point) holds k and then v. Without `variance` the substitution
+/// is skipped and the variances are returned as zeros.
 #[inline(always)]
 fn predict_block(
     gp: &GaussianProcess,
-    block: &[[f64; LANES]],
-    work: &mut [f64],
+    block: &[Lanes],
+    work: &mut [Lanes],
     variance: bool,
 ) -> ([f64; LANES], [f64; LANES]) {
     let d = block.len();
     let s2 = gp.kernel.signal_variance;
-    for (row, x) in work
-        .chunks_exact_mut(LANES)
-        .zip(gp.x_scaled.chunks_exact(d))
-    {
+    for (row, x) in work.iter_mut().zip(gp.x_scaled.chunks_exact(d)) {
         let mut r2 = [0.0; LANES];
         for (xk, coords) in x.iter().zip(block) {
-            for (acc, b) in r2.iter_mut().zip(coords) {
+            for (acc, b) in r2.iter_mut().zip(&coords.0) {
                 let t = xk - b;
                 *acc += t * t;
             }
         }
-        row.copy_from_slice(&r2);
+        row.0 = r2;
     }
-    matern_profile(work, s2);
+    for row in work.iter_mut() {
+        matern_profile(&mut row.0, s2);
+    }
 
     let mut mean = [0.0; LANES];
-    for (row, a) in work.chunks_exact(LANES).zip(&gp.alpha) {
-        for (m, k) in mean.iter_mut().zip(row) {
+    for (row, a) in work.iter().zip(&gp.alpha) {
+        for (m, k) in mean.iter_mut().zip(&row.0) {
             *m = a.mul_add(*k, *m);
         }
     }
@@ -281,12 +271,11 @@ fn predict_block(
     for i in 0..gp.alpha.len() {
         let (l_row, rest) = packed.split_at(i + 1);
         packed = rest;
-        let (solved, current) = work.split_at_mut(i * LANES);
-        let row = &mut current[..LANES];
-        let mut acc = [0.0; LANES];
-        acc.copy_from_slice(row);
-        for (l, v) in l_row[..i].iter().zip(solved.chunks_exact(LANES)) {
-            for (a, vc) in acc.iter_mut().zip(v) {
+        let (solved, current) = work.split_at_mut(i);
+        let row = &mut current[0].0;
+        let mut acc = *row;
+        for (l, v) in l_row[..i].iter().zip(solved.iter()) {
+            for (a, vc) in acc.iter_mut().zip(&v.0) {
                 *a = (-l).mul_add(*vc, *a);
             }
         }
@@ -301,26 +290,14 @@ fn predict_block(
     (mean, variance)
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx2,fma")]
-fn predict_block_avx512(
-    gp: &GaussianProcess,
-    block: &[[f64; LANES]],
-    work: &mut [f64],
-    variance: bool,
-) -> ([f64; LANES], [f64; LANES]) {
-    predict_block(gp, block, work, variance)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn predict_block_avx2(
-    gp: &GaussianProcess,
-    block: &[[f64; LANES]],
-    work: &mut [f64],
-    variance: bool,
-) -> ([f64; LANES], [f64; LANES]) {
-    predict_block(gp, block, work, variance)
+multiversion! {
+    /// [`predict_block`] on an instruction set.
+    fn predict_block_on(
+        gp: &GaussianProcess,
+        block: &[Lanes],
+        work: &mut [Lanes],
+        variance: bool,
+    ) -> ([f64; LANES], [f64; LANES]) => predict_block;
 }
 
 #[cfg(test)]
@@ -394,27 +371,20 @@ mod tests {
         let x = Mat::from_fn(45, 3, |i, j| ((i * 13 + j * 7) % 29) as f64 / 29.0);
         let y: Vec<f64> = (0..45).map(|i| (i as f64 * 0.7).sin()).collect();
         let gp = GaussianProcess::fit(x.as_ref(), &y, kernel.clone(), 1e-8).unwrap();
-        let block: Vec<[f64; LANES]> = (0..3)
-            .map(|k| std::array::from_fn(|c| kernel.scaled(((c * 5 + k) % 17) as f64 / 17.0, k)))
+        let factors = kernel.scale_factors();
+        let block: Vec<Lanes> = (0..3)
+            .map(|k| {
+                Lanes(std::array::from_fn(|c| {
+                    ((c * 5 + k) % 17) as f64 / 17.0 * factors[k]
+                }))
+            })
             .collect();
-        let mut work = vec![0.0; 45 * LANES];
+        let mut work = vec![Lanes::ZERO; 45];
         let portable = predict_block(&gp, &block, &mut work, true);
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                // SAFETY: the CPU supports AVX2 and FMA, checked just above.
-                let avx2 = unsafe { predict_block_avx2(&gp, &block, &mut work, true) };
-                assert_eq!(avx2, portable);
-            }
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU supports AVX-512F, checked just above.
-                let avx512 = unsafe { predict_block_avx512(&gp, &block, &mut work, true) };
-                assert_eq!(avx512, portable);
-            }
+        for isa in Isa::available() {
+            let path = predict_block_on(isa, &gp, &block, &mut work, true);
+            assert_eq!(path, portable, "{isa:?}");
         }
-        assert_eq!(gp.predict_lanes(&block, &mut work, true), portable);
     }
 
     #[test]

@@ -5,6 +5,8 @@
 
 use faer::{Mat, MatRef};
 
+use super::simd::{Isa, multiversion};
+
 /// Kernel hyperparameters: length-scales in unit-cube units and the signal variance.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Matern52 {
@@ -22,17 +24,7 @@ impl Matern52 {
     /// Replaces each squared scaled distance r^2 in `values` by the kernel value at r, in a loop
     /// the compiler vectorises (see [`exp_nonpositive`]); this is most of a prediction's cost.
     pub fn of_squared_distances(&self, values: &mut [f64]) {
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F, checked just above.
-            return unsafe { matern_profile_avx512(values, self.signal_variance) };
-        }
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2, checked just above.
-            return unsafe { matern_profile_avx2(values, self.signal_variance) };
-        }
-        matern_profile(values, self.signal_variance)
+        matern_profile_on(Isa::widest(), values, self.signal_variance)
     }
 
     /// k(a, b) for two points.
@@ -46,10 +38,10 @@ impl Matern52 {
         self.of_distance((5.0 * r2).sqrt())
     }
 
-    /// Coordinate `k` of a point scaled by sqrt(5) / l_k, so that r is a plain Euclidean distance.
-    #[inline]
-    pub fn scaled(&self, value: f64, k: usize) -> f64 {
-        value * 5f64.sqrt() / self.length_scales[k]
+    /// The factors sqrt(5) / l_k that scale coordinates so that r is a plain Euclidean
+    /// distance.
+    pub fn scale_factors(&self) -> Vec<f64> {
+        self.length_scales.iter().map(|l| 5f64.sqrt() / l).collect()
     }
 }
 
@@ -122,36 +114,30 @@ impl PairwiseDifferences {
 pub(crate) fn matern_profile(values: &mut [f64], signal_variance: f64) {
     for v in values.iter_mut() {
         let r = v.sqrt();
-        *v = signal_variance * (1.0 + r + r * r * (1.0 / 3.0)) * exp_nonpositive(-r);
+        let polynomial = (r * (1.0 / 3.0)).mul_add(r, 1.0 + r);
+        *v = signal_variance * polynomial * exp_nonpositive(-r);
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn matern_profile_avx2(values: &mut [f64], signal_variance: f64) {
-    matern_profile(values, signal_variance)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn matern_profile_avx512(values: &mut [f64], signal_variance: f64) {
-    matern_profile(values, signal_variance)
+multiversion! {
+    /// [`matern_profile`] on an instruction set.
+    pub(crate) fn matern_profile_on(values: &mut [f64], signal_variance: f64) => matern_profile;
 }
 
 /// exp(x) for x <= 0 without a library call, so that loops over it vectorise: x = k ln 2 + r
 /// with |r| <= ln 2 / 2 (Cody-Waite split of ln 2), exp(r) by its Taylor polynomial of degree 13
 /// (truncation below 1e-17 relative), times 2^k built from the exponent bits. Arguments below
-/// -700 give exp(-700) ~ 1e-304, which is zero for every use here. Plain multiplies and adds
-/// (no fused multiply-add), so every code path gives the same bits.
+/// -700 give exp(-700) ~ 1e-304, which is zero for every use here. Fused multiply-adds round
+/// exactly on every code path, so every path gives the same bits.
 #[inline(always)]
 pub fn exp_nonpositive(x: f64) -> f64 {
     const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52: adding it rounds to an integer.
     const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000); // fdlibm's ln2_hi
     const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76); // fdlibm's ln2_lo
     let x = x.max(-700.0);
-    let t = x * std::f64::consts::LOG2_E + MAGIC;
+    let t = x.mul_add(std::f64::consts::LOG2_E, MAGIC);
     let k = t - MAGIC;
-    let r = (x - k * LN2_HI) - k * LN2_LO;
+    let r = (-k).mul_add(LN2_LO, (-k).mul_add(LN2_HI, x));
     // Taylor coefficients 1/i!, i = 0..13, evaluated by Estrin's scheme: a dependency chain
     // of depth 4 instead of Horner's 13, so the vectorised loop is not latency-bound.
     const C: [f64; 14] = [
@@ -173,10 +159,12 @@ pub fn exp_nonpositive(x: f64) -> f64 {
     let r2 = r * r;
     let r4 = r2 * r2;
     let r8 = r4 * r4;
-    let pair = |i: usize| C[i] + C[i + 1] * r;
-    let low = (pair(0) + pair(2) * r2) + (pair(4) + pair(6) * r2) * r4;
-    let high = (pair(8) + pair(10) * r2) + pair(12) * r4;
-    let p = low + high * r8;
+    let pair = |i: usize| r.mul_add(C[i + 1], C[i]);
+    let low = pair(6)
+        .mul_add(r2, pair(4))
+        .mul_add(r4, pair(2).mul_add(r2, pair(0)));
+    let high = pair(12).mul_add(r4, pair(10).mul_add(r2, pair(8)));
+    let p = high.mul_add(r8, low);
     let exponent = (t.to_bits() as i64).wrapping_sub(MAGIC.to_bits() as i64) + 1023;
     p * f64::from_bits((exponent as u64) << 52)
 }
@@ -213,6 +201,22 @@ mod tests {
         assert!(worst < 1e-15, "worst relative error {worst}");
         assert_eq!(exp_nonpositive(0.0), 1.0);
         assert!(exp_nonpositive(-800.0) < 1e-300);
+    }
+
+    #[test]
+    fn every_code_path_gives_the_same_kernel_values() {
+        let r2: Vec<f64> = (0..101).map(|i| (i as f64 * 0.173).powi(2)).collect();
+        let mut portable = r2.clone();
+        matern_profile(&mut portable, 1.7);
+        for (value, r2) in portable.iter().zip(&r2) {
+            let k = kernel().of_distance(r2.sqrt());
+            assert!((value - k).abs() <= 1e-15 * k.max(1e-300), "{value} vs {k}");
+        }
+        for isa in Isa::available() {
+            let mut path = r2.clone();
+            matern_profile_on(isa, &mut path, 1.7);
+            assert_eq!(path, portable, "{isa:?}");
+        }
     }
 
     #[test]

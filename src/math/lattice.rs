@@ -5,10 +5,11 @@
 //! lattice plus a one-node margin therefore gives UEI at every interior node: about one EI
 //! evaluation per UEI value instead of 2d + 1 (paper eq. 7 is unchanged, only shared).
 
+use faer::Mat;
 use rand::{Rng, RngExt};
 
 use super::acquisition::SigmaPoints;
-use super::maximise::{GlobalStage, to_matrix};
+use super::maximise::GlobalStage;
 use super::mixture::Mixture;
 
 /// A global stage of UEI values at the nodes of a fresh sigma lattice, if one fits in
@@ -21,11 +22,8 @@ pub fn unscented_lattice_stage<R: Rng>(
     rng: &mut R,
 ) -> Option<GlobalStage> {
     let lattice = SigmaLattice::new(sigma, max_evaluations, rng)?;
-    let dims = sigma.offsets()[0].len();
-    let pts = to_matrix(&lattice.evaluation_points(), dims);
-    let ei = mixture.expected_improvement(pts.as_ref(), incumbent);
-    let (points, values) = lattice.unscented(sigma, &ei);
-    Some(GlobalStage { points, values })
+    let ei = mixture.expected_improvement(lattice.evaluation_points().as_ref(), incumbent);
+    Some(lattice.unscented(sigma, &ei))
 }
 
 /// A randomly shifted lattice covering [0, 1]^d with the sigma points' spacing.
@@ -75,33 +73,36 @@ impl SigmaLattice {
         self.counts.iter().map(|c| c + 2).collect()
     }
 
-    /// Node of the extended lattice (one margin layer each side) at a flat index.
-    fn node(&self, mut flat: usize, extended: &[usize]) -> Vec<f64> {
-        extended
-            .iter()
-            .enumerate()
-            .map(|(i, &e)| {
-                let m = flat % e;
-                flat /= e;
-                self.origin[i] + (m as f64 - 1.0) * self.steps[i]
-            })
+    /// Coordinate `axis` of the extended lattice's node with flat index `flat` (one margin
+    /// layer each side; axis 0 varies fastest).
+    fn coordinate(&self, flat: usize, axis: usize, strides: &[usize], extended: &[usize]) -> f64 {
+        let m = (flat / strides[axis]) % extended[axis];
+        self.origin[axis] + (m as f64 - 1.0) * self.steps[axis]
+    }
+
+    fn strides(extended: &[usize]) -> Vec<usize> {
+        (0..extended.len())
+            .map(|i| extended[..i].iter().product())
             .collect()
     }
 
-    /// The points at which EI is needed: the interior nodes and their margin.
-    pub fn evaluation_points(&self) -> Vec<Vec<f64>> {
+    /// The points at which EI is needed, as rows: the interior nodes and their margin.
+    pub fn evaluation_points(&self) -> Mat<f64> {
         let extended = self.extended();
+        let strides = Self::strides(&extended);
         let total: usize = extended.iter().product();
-        (0..total).map(|f| self.node(f, &extended)).collect()
+        Mat::from_fn(total, self.counts.len(), |flat, axis| {
+            self.coordinate(flat, axis, &strides, &extended)
+        })
     }
 
     /// The interior nodes with their UEI, given EI at [`Self::evaluation_points`].
-    pub fn unscented(&self, sigma: &SigmaPoints, ei: &[f64]) -> (Vec<Vec<f64>>, Vec<f64>) {
+    pub fn unscented(&self, sigma: &SigmaPoints, ei: &[f64]) -> GlobalStage {
         let d = self.counts.len();
         let extended = self.extended();
-        let strides: Vec<usize> = (0..d).map(|i| extended[..i].iter().product()).collect();
+        let strides = Self::strides(&extended);
         let w = sigma.weights();
-        let mut nodes = Vec::with_capacity(self.len());
+        let mut coords = Vec::with_capacity(self.len() * d);
         let mut values = Vec::with_capacity(self.len());
         for mut inner in 0..self.len() {
             let mut flat = 0;
@@ -113,10 +114,10 @@ impl SigmaLattice {
             for (i, stride) in strides.iter().enumerate() {
                 u += w[1 + i] * ei[flat + stride] + w[1 + d + i] * ei[flat - stride];
             }
-            nodes.push(self.node(flat, &extended));
+            coords.extend((0..d).map(|axis| self.coordinate(flat, axis, &strides, &extended)));
             values.push(u);
         }
-        (nodes, values)
+        GlobalStage::from_rows(d, coords, values)
     }
 }
 
@@ -131,11 +132,21 @@ mod tests {
         let sigma = SigmaPoints::new(&[0.05, 0.08], 1.0);
         let lattice = SigmaLattice::new(&sigma, 10_000, &mut seeded_rng(&[1])).unwrap();
         let f = |x: &[f64]| (3.0 * x[0]).sin() + x[1] * x[1] - 0.3 * x[0] * x[1];
-        let ei: Vec<f64> = lattice.evaluation_points().iter().map(|p| f(p)).collect();
-        let (nodes, values) = lattice.unscented(&sigma, &ei);
-        assert_eq!(nodes.len(), lattice.len());
-        assert!(nodes.iter().flatten().all(|c| (0.0..=1.0).contains(c)));
-        for (node, v) in nodes.iter().zip(&values) {
+        let points = lattice.evaluation_points();
+        let ei: Vec<f64> = (0..points.nrows())
+            .map(|i| f(&[points[(i, 0)], points[(i, 1)]]))
+            .collect();
+        let stage = lattice.unscented(&sigma, &ei);
+        assert_eq!(stage.len(), lattice.len());
+        let nodes: Vec<&[f64]> = (0..stage.len()).map(|i| stage.point(i)).collect();
+        assert!(
+            nodes
+                .iter()
+                .copied()
+                .flatten()
+                .all(|c| (0.0..=1.0).contains(c))
+        );
+        for (node, v) in nodes.iter().zip(stage.values()) {
             let direct: f64 = sigma
                 .offsets()
                 .iter()

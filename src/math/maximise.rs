@@ -220,21 +220,67 @@ pub fn compass_search(
     state.into_iter().map(|s| (s.x, s.value)).collect()
 }
 
-/// Candidate points of a global stage and their values.
-#[derive(Debug, Clone, Default)]
+/// Candidate points of a global stage (stored row after row) and their values.
+#[derive(Debug, Clone)]
 pub struct GlobalStage {
-    pub points: Vec<Vec<f64>>,
-    pub values: Vec<f64>,
+    dims: usize,
+    coords: Vec<f64>,
+    values: Vec<f64>,
 }
 
 impl GlobalStage {
+    /// An empty stage for `dims`-dimensional points.
+    pub fn new(dims: usize) -> Self {
+        Self::from_rows(dims, Vec::new(), Vec::new())
+    }
+
+    /// A stage from the points' coordinates, row after row, and their values.
+    pub fn from_rows(dims: usize, coords: Vec<f64>, values: Vec<f64>) -> Self {
+        assert_eq!(coords.len(), values.len() * dims, "one value per point");
+        Self {
+            dims,
+            coords,
+            values,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.values.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.values.is_empty()
+    }
+
+    /// Point `i`.
+    pub fn point(&self, i: usize) -> &[f64] {
+        &self.coords[i * self.dims..(i + 1) * self.dims]
+    }
+
+    pub fn values(&self) -> &[f64] {
+        &self.values
+    }
+
+    /// Sets the value of every point for which `excluded` holds to minus infinity.
+    pub fn exclude(&mut self, excluded: impl Fn(&[f64]) -> bool) {
+        for (v, x) in self
+            .values
+            .iter_mut()
+            .zip(self.coords.chunks_exact(self.dims))
+        {
+            if excluded(x) {
+                *v = f64::NEG_INFINITY;
+            }
+        }
+    }
+
     /// Adds `points`, evaluated by `f` in one batch.
     pub fn extend(&mut self, points: Vec<Vec<f64>>, f: &mut impl FnMut(&[Vec<f64>]) -> Vec<f64>) {
         if points.is_empty() {
             return;
         }
         self.values.extend(f(&points));
-        self.points.extend(points);
+        self.coords.extend(points.into_iter().flatten());
     }
 }
 
@@ -250,7 +296,7 @@ pub fn maximise_unit_cube<R: Rng>(
 ) -> (Vec<f64>, f64) {
     let mut global = latin_hypercube(settings.global_per_dim * dims, dims, rng);
     global.extend(extra.iter().cloned());
-    let mut stage = GlobalStage::default();
+    let mut stage = GlobalStage::new(dims);
     stage.extend(global, f);
     refine(f, stage, dims, settings)
 }
@@ -262,11 +308,11 @@ pub fn refine(
     dims: usize,
     settings: &MaximiserSettings,
 ) -> (Vec<f64>, f64) {
-    let GlobalStage { points, values } = stage;
-    let mut order: Vec<usize> = (0..points.len()).collect();
+    let values = stage.values();
+    let mut order: Vec<usize> = (0..stage.len()).collect();
     order.sort_by(|&a, &b| values[b].total_cmp(&values[a]).then(a.cmp(&b)));
     // Distinct starts: skip points closer than the global spacing to a chosen one.
-    let spacing = (points.len().max(1) as f64).powf(-1.0 / dims as f64);
+    let spacing = (stage.len().max(1) as f64).powf(-1.0 / dims as f64);
     let mut starts: Vec<(Vec<f64>, f64)> = Vec::new();
     for &i in &order {
         if starts.len() == settings.local_starts {
@@ -274,9 +320,9 @@ pub fn refine(
         }
         let far = starts
             .iter()
-            .all(|(s, _)| distance(s, &points[i]) > spacing);
+            .all(|(s, _)| distance(s, stage.point(i)) > spacing);
         if far {
-            starts.push((points[i].clone(), values[i]));
+            starts.push((stage.point(i).to_vec(), values[i]));
         }
     }
     let lower = vec![0.0; dims];
@@ -396,8 +442,7 @@ mod tests {
                     &mut rng,
                 )
                 .expect("the lattice fits");
-                let top_up =
-                    latin_hypercube(budget.saturating_sub(stage.points.len()), dims, &mut rng);
+                let top_up = latin_hypercube(budget.saturating_sub(stage.len()), dims, &mut rng);
                 stage.extend(top_up, &mut f);
                 let (x, v) = refine(&mut f, stage, dims, &MaximiserSettings::default());
                 assert!((v - f(&[x])[0]).abs() <= 1e-12 * v.abs());

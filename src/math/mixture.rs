@@ -4,7 +4,7 @@
 use faer::MatRef;
 use rayon::prelude::*;
 
-use super::acquisition::{SigmaPoints, expected_improvement};
+use super::acquisition::{SigmaPoints, expected_improvements};
 use super::gp::GaussianProcess;
 
 /// Equally weighted GP particles sharing one data set.
@@ -82,10 +82,7 @@ impl Mixture {
     pub fn expected_improvement(&self, points: MatRef<'_, f64>, incumbent: f64) -> Vec<f64> {
         self.average(points.nrows(), |gp| {
             let (mu, var) = gp.predict(points);
-            mu.iter()
-                .zip(&var)
-                .map(|(m, v)| expected_improvement(*m, v.sqrt(), incumbent))
-                .collect()
+            expected_improvements(&mu, &var, incumbent)
         })
     }
 

@@ -11,6 +11,7 @@ pub mod lattice;
 pub mod maximise;
 pub mod mixture;
 pub mod normal;
+pub mod simd;
 pub mod slice;
 
 use rand::SeedableRng;

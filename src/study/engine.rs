@@ -15,7 +15,7 @@ use crate::math::hyperparameters::{
 };
 use crate::math::kernel::PairwiseDifferences;
 use crate::math::lattice::unscented_lattice_stage;
-use crate::math::maximise::{MaximiserSettings, refine, to_matrix};
+use crate::math::maximise::{GlobalStage, MaximiserSettings, refine, to_matrix};
 use crate::math::mixture::Mixture;
 use crate::math::{distance, mix_seed, seeded_rng};
 
@@ -386,13 +386,9 @@ impl Engine {
             }
             Strategy::Bo => None,
         }
-        .unwrap_or_default();
-        for (v, x) in stage.values.iter_mut().zip(&stage.points) {
-            if excluded(x) {
-                *v = f64::NEG_INFINITY;
-            }
-        }
-        let top_up = budget.saturating_sub(stage.points.len());
+        .unwrap_or_else(|| GlobalStage::new(dims));
+        stage.exclude(excluded);
+        let top_up = budget.saturating_sub(stage.len());
         let mut more = latin_hypercube(top_up, dims, &mut rng);
         more.extend(
             [&fitted.incumbents.observed, &fitted.incumbents.unscented]
