@@ -266,28 +266,55 @@ fn predict_block(
     if !variance {
         return (mean, [0.0; LANES]);
     }
+    // Rows of L are solved in pairs: both rows' sums over the rows solved before them read each
+    // solved row once (eight independent chains of multiply-adds instead of four), and each
+    // row's sum still runs in column order, as one row at a time would.
+    let n = gp.alpha.len();
+    let l_row = |i: usize| &gp.chol_rows[i * (i + 1) / 2..][..i + 1];
     let mut explained = [0.0; LANES];
-    let mut packed = gp.chol_rows.as_slice();
-    for i in 0..gp.alpha.len() {
-        let (l_row, rest) = packed.split_at(i + 1);
-        packed = rest;
+    let mut i = 0;
+    while i < n {
         let (solved, current) = work.split_at_mut(i);
-        let row = &mut current[0].0;
-        let mut acc = *row;
-        for (l, v) in l_row[..i].iter().zip(solved.iter()) {
-            for (a, vc) in acc.iter_mut().zip(&v.0) {
-                *a = (-l).mul_add(*vc, *a);
+        if i + 1 < n {
+            let (first, second) = current.split_at_mut(1);
+            let (mut a0, mut a1) = (first[0].0, second[0].0);
+            for ((l0, l1), v) in l_row(i).iter().zip(l_row(i + 1)).zip(solved.iter()) {
+                for ((x0, x1), vc) in a0.iter_mut().zip(a1.iter_mut()).zip(&v.0) {
+                    *x0 = (-l0).mul_add(*vc, *x0);
+                    *x1 = (-l1).mul_add(*vc, *x1);
+                }
             }
-        }
-        let inverse_pivot = 1.0 / l_row[i];
-        for ((out, a), e) in row.iter_mut().zip(&acc).zip(explained.iter_mut()) {
-            let v = a * inverse_pivot;
-            *out = v;
-            *e = v.mul_add(v, *e);
+            solve_row(&mut first[0].0, &a0, l_row(i)[i], &mut explained);
+            let coupling = l_row(i + 1)[i];
+            for (x1, v0) in a1.iter_mut().zip(&first[0].0) {
+                *x1 = (-coupling).mul_add(*v0, *x1);
+            }
+            solve_row(&mut second[0].0, &a1, l_row(i + 1)[i + 1], &mut explained);
+            i += 2;
+        } else {
+            let mut a0 = current[0].0;
+            for (l0, v) in l_row(i).iter().zip(solved.iter()) {
+                for (x0, vc) in a0.iter_mut().zip(&v.0) {
+                    *x0 = (-l0).mul_add(*vc, *x0);
+                }
+            }
+            solve_row(&mut current[0].0, &a0, l_row(i)[i], &mut explained);
+            i += 1;
         }
     }
     let variance = explained.map(|e| (s2 - e).max(1e-12 * s2));
     (mean, variance)
+}
+
+/// Row i of v = L^-1 k from its remaining sum: v_i = acc / L_ii, and |v|^2 += v_i^2.
+#[inline(always)]
+fn solve_row(out: &mut [f64; LANES], acc: &[f64; LANES], pivot: f64, explained: &mut [f64; LANES]) {
+    let inverse_pivot = 1.0 / pivot;
+    for ((o, a), e) in out.iter_mut().zip(acc).zip(explained.iter_mut()) {
+        let v = a * inverse_pivot;
+        *o = v;
+        *e = v.mul_add(v, *e);
+    }
 }
 
 multiversion! {
