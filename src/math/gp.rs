@@ -285,25 +285,28 @@ fn predict_block(
                 }
             }
             solve_row(&mut first[0].0, &a0, l_row(i)[i], &mut explained);
-            let coupling = l_row(i + 1)[i];
-            for (x1, v0) in a1.iter_mut().zip(&first[0].0) {
-                *x1 = (-coupling).mul_add(*v0, *x1);
-            }
+            eliminate(&mut a1, &l_row(i + 1)[i..=i], first);
             solve_row(&mut second[0].0, &a1, l_row(i + 1)[i + 1], &mut explained);
             i += 2;
         } else {
             let mut a0 = current[0].0;
-            for (l0, v) in l_row(i).iter().zip(solved.iter()) {
-                for (x0, vc) in a0.iter_mut().zip(&v.0) {
-                    *x0 = (-l0).mul_add(*vc, *x0);
-                }
-            }
+            eliminate(&mut a0, l_row(i), solved);
             solve_row(&mut current[0].0, &a0, l_row(i)[i], &mut explained);
             i += 1;
         }
     }
     let variance = explained.map(|e| (s2 - e).max(1e-12 * s2));
     (mean, variance)
+}
+
+/// acc -= sum_j l_j v_j over the solved rows v_j (j in order, as far as both reach).
+#[inline(always)]
+fn eliminate(acc: &mut [f64; LANES], l: &[f64], solved: &[Lanes]) {
+    for (l, v) in l.iter().zip(solved) {
+        for (a, vc) in acc.iter_mut().zip(&v.0) {
+            *a = (-l).mul_add(*vc, *a);
+        }
+    }
 }
 
 /// Row i of v = L^-1 k from its remaining sum: v_i = acc / L_ii, and |v|^2 += v_i^2.
