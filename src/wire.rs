@@ -46,8 +46,21 @@ pub enum InputNoise {
     PerParameter(Vec<f64>),
 }
 
-/// The collision penalty: a collision with n contacts enters the model as -(1 - exp(-lambda n)),
-/// or as 0 when disabled.
+/// How large a collision's penalty is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum PenaltyScale {
+    /// Scaled by the qualities seen: q_min - (q_max - q_min) (1 - exp(-lambda n)).
+    #[default]
+    Qualities,
+    /// The paper's absolute form: -(1 - exp(-lambda n)).
+    Absolute,
+}
+
+/// The collision penalty: a collision with n contacts enters the model as
+/// q_min - (q_max - q_min) (1 - exp(-lambda n)) (scaled by the range of the qualities seen,
+/// the default), or as the paper's -(1 - exp(-lambda n)) (`scale: absolute`), or as 0 when
+/// disabled.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CollisionPenalty {
@@ -55,6 +68,8 @@ pub struct CollisionPenalty {
     pub enabled: bool,
     #[serde(default = "default_lambda")]
     pub lambda: f64,
+    #[serde(default)]
+    pub scale: PenaltyScale,
 }
 
 impl Default for CollisionPenalty {
@@ -62,8 +77,20 @@ impl Default for CollisionPenalty {
         Self {
             enabled: true,
             lambda: default_lambda(),
+            scale: PenaltyScale::default(),
         }
     }
+}
+
+/// Where the sigma points of a candidate near the box boundary lie.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum SigmaPointBounds {
+    /// Free to leave the box (the method authors' code); the model extrapolates there.
+    #[default]
+    Unclipped,
+    /// Clamped into the box, onto the face they cross.
+    Clipped,
 }
 
 fn default_true() -> bool {
@@ -112,6 +139,9 @@ pub struct StudyCreate {
     /// The unscented transform's k; default 1.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sigma_point_k: Option<f64>,
+    /// Sigma points at the boundary: `unclipped` (default) or `clipped`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma_points: Option<SigmaPointBounds>,
     /// Latin hypercube points served before any model-based point; default 20.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub initial_design: Option<u32>,
@@ -126,6 +156,16 @@ pub struct StudyCreate {
     /// Default: MCMC with the engine's default particles, burn-in and sweeps.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub hyperparameters: Option<Hyperparameters>,
+    /// The smallest distance between a model-based suggestion and any observed or pending
+    /// point, in standard deviations of the input noise (an ellipsoid); default 0.5. 0 allows
+    /// replicates of observed points, for noisy observations.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_separation: Option<f64>,
+    /// The reference library's stagnation guard: after more than this many consecutive
+    /// model-based results within the observation noise of the previous one, the next point is
+    /// random; default 20, 0 turns it off.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stagnation_jump: Option<u32>,
     /// Seed of every random choice of the study; drawn at random when absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub seed: Option<u64>,
@@ -135,6 +175,29 @@ pub struct StudyCreate {
     pub metadata: Option<serde_json::Value>,
 }
 
+impl StudyCreate {
+    /// A request for a study over `parameters` with every other setting at its default.
+    pub fn new(name: impl Into<String>, parameters: Vec<ParameterSpec>) -> Self {
+        Self {
+            name: name.into(),
+            parameters,
+            strategy: Strategy::default(),
+            input_noise: None,
+            sigma_point_k: None,
+            sigma_points: None,
+            initial_design: None,
+            budget: None,
+            collision_penalty: None,
+            observation_noise: None,
+            hyperparameters: None,
+            min_separation: None,
+            stagnation_jump: None,
+            seed: None,
+            metadata: None,
+        }
+    }
+}
+
 /// The resolved optimisation settings of a study.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct StudySettings {
@@ -142,10 +205,13 @@ pub struct StudySettings {
     /// sigma_x per parameter, in unit-cube units.
     pub input_noise: Vec<f64>,
     pub sigma_point_k: f64,
+    pub sigma_points: SigmaPointBounds,
     pub initial_design: u32,
     pub observation_noise: f64,
     pub collision_penalty: CollisionPenalty,
     pub hyperparameters: Hyperparameters,
+    pub min_separation: f64,
+    pub stagnation_jump: u32,
     pub seed: u64,
 }
 

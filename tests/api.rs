@@ -36,7 +36,12 @@ async fn a_study_goes_from_create_to_best() {
         assert_eq!(told.target, Some(t.unit[0]));
         assert!(told.finished_at.is_some());
     }
-    // Collisions are penalised, failures are kept out of the model.
+    // Collisions are penalised below the worst quality by a share of the qualities' range
+    // (the default scale), failures are kept out of the model.
+    let (low, high) = (
+        asked.trials[0].unit[0].min(asked.trials[1].unit[0]),
+        asked.trials[0].unit[0].max(asked.trials[1].unit[0]),
+    );
     let next = server.ask(study.id, json!({})).await.trials.remove(0);
     assert_eq!(next.design_index, Some(2));
     let collided = server
@@ -46,7 +51,8 @@ async fn a_study_goes_from_create_to_best() {
             json!({"kind": "collision", "contacts": 5}),
         )
         .await;
-    assert!((collided.target.unwrap() + (1.0 - (-0.5f64).exp())).abs() < 1e-12);
+    let penalty = low - (high - low) * (1.0 - (-0.5f64).exp());
+    assert!((collided.target.unwrap() - penalty).abs() < 1e-12);
     let failing = server.ask(study.id, json!({})).await.trials.remove(0);
     assert_ne!(failing.origin, TrialOrigin::InitialDesign);
     let failed = server

@@ -1,8 +1,23 @@
 //! The engine's contract with storage: same inputs, same bits; a restored chain continues exactly;
 //! batches and pending points never repeat a point.
 
+use ubo::study::engine::AskContext;
 use ubo::study::engine::ChainState;
 use ubo::study::{Engine, EngineSettings, Observation, Strategy};
+
+/// What the engine is told: `asked` earlier points, the observations, the pending points.
+fn ask<'a>(
+    asked: usize,
+    observations: &'a [Observation],
+    pending: &'a [Vec<f64>],
+) -> AskContext<'a> {
+    AskContext {
+        asked,
+        observations,
+        pending,
+        jump: false,
+    }
+}
 
 fn observations(n: usize) -> Vec<Observation> {
     (0..n)
@@ -28,7 +43,7 @@ fn same_seed_settings_and_observations_give_the_same_bits() {
         // Grow the data one observation at a time, as a study does.
         let mut last = Vec::new();
         for n in 6..=12 {
-            last = engine.suggest(n, &data[..n], &[], 2);
+            last = engine.suggest(&ask(n, &data[..n], &[]), 2);
         }
         (last, engine.chain_state().cloned())
     };
@@ -38,7 +53,7 @@ fn same_seed_settings_and_observations_give_the_same_bits() {
     assert_eq!(chain_a, chain_b);
     let other = Engine::new(2, settings(10))
         .unwrap()
-        .suggest(12, &data, &[], 1);
+        .suggest(&ask(12, &data, &[]), 1);
     assert_ne!(other[0].x, a[0].x, "another seed gives another suggestion");
 }
 
@@ -46,19 +61,19 @@ fn same_seed_settings_and_observations_give_the_same_bits() {
 fn a_restored_chain_continues_exactly() {
     let data = observations(14);
     let mut original = Engine::new(2, settings(3)).unwrap();
-    original.suggest(10, &data[..10], &[], 1);
+    original.suggest(&ask(10, &data[..10], &[]), 1);
     let saved: ChainState = original.chain_state().cloned().unwrap();
     let json = serde_json::to_string(&saved).unwrap();
 
     let restored_chain: ChainState = serde_json::from_str(&json).unwrap();
     let mut restored = Engine::restore(2, settings(3), Some(restored_chain)).unwrap();
     assert_eq!(
-        original.suggest(10, &data[..10], &[], 1),
-        restored.suggest(10, &data[..10], &[], 1)
+        original.suggest(&ask(10, &data[..10], &[]), 1),
+        restored.suggest(&ask(10, &data[..10], &[]), 1)
     );
     assert_eq!(
-        original.suggest(14, &data, &[], 1),
-        restored.suggest(14, &data, &[], 1)
+        original.suggest(&ask(14, &data, &[]), 1),
+        restored.suggest(&ask(14, &data, &[]), 1)
     );
 }
 
@@ -66,9 +81,9 @@ fn a_restored_chain_continues_exactly() {
 fn batches_and_pending_points_are_distinct() {
     let data = observations(10);
     let mut engine = Engine::new(2, settings(5)).unwrap();
-    let first = engine.suggest(10, &data, &[], 4);
+    let first = engine.suggest(&ask(10, &data, &[]), 4);
     let mut all: Vec<Vec<f64>> = first.iter().map(|s| s.x.clone()).collect();
-    let second = engine.suggest(14, &data, &all, 4);
+    let second = engine.suggest(&ask(14, &data, &all), 4);
     all.extend(second.iter().map(|s| s.x.clone()));
     for i in 0..all.len() {
         for j in 0..i {
@@ -87,7 +102,7 @@ fn the_initial_design_comes_first_then_the_model() {
     use ubo::study::engine::Origin;
     let mut engine = Engine::new(2, settings(1)).unwrap();
     let design = engine.initial_design().to_vec();
-    let s = engine.suggest(0, &[], &[], 5);
+    let s = engine.suggest(&ask(0, &[], &[]), 5);
     for (i, sug) in s.iter().take(4).enumerate() {
         assert_eq!(sug.origin, Origin::InitialDesign { index: i });
         assert_eq!(sug.x, design[i]);
@@ -95,7 +110,7 @@ fn the_initial_design_comes_first_then_the_model() {
     assert_eq!(s[4].origin, Origin::Random);
     let data = observations(4);
     assert_eq!(
-        engine.suggest(4, &data, &[], 1)[0].origin,
+        engine.suggest(&ask(4, &data, &[]), 1)[0].origin,
         Origin::Acquisition
     );
 }
@@ -115,7 +130,7 @@ fn map_and_fixed_hyperparameters_suggest_from_the_model() {
         let mut s = settings(4);
         s.hyperparameters = mode.clone();
         let mut engine = Engine::new(2, s.clone()).unwrap();
-        let first = engine.suggest(10, &data, &[], 1).remove(0);
+        let first = engine.suggest(&ask(10, &data, &[]), 1).remove(0);
         assert_eq!(first.origin, Origin::Acquisition);
         assert!(first.x.iter().all(|c| (0.0..=1.0).contains(c)));
         assert_eq!(
@@ -125,7 +140,7 @@ fn map_and_fixed_hyperparameters_suggest_from_the_model() {
         );
         let again = Engine::new(2, s)
             .unwrap()
-            .suggest(10, &data, &[], 1)
+            .suggest(&ask(10, &data, &[]), 1)
             .remove(0);
         assert_eq!(first, again, "{mode:?} is deterministic");
     }

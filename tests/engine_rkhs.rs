@@ -2,7 +2,22 @@
 //! `shared/reference/algorithm.md`): plain BO should end on the narrow peak near 0.89, UBO on the
 //! broad, robust peak near 0.0763.
 
+use ubo::study::engine::AskContext;
 use ubo::study::{Engine, EngineSettings, Observation, Strategy};
+
+/// What the engine is told: `asked` earlier points, the observations, the pending points.
+fn ask<'a>(
+    asked: usize,
+    observations: &'a [Observation],
+    pending: &'a [Vec<f64>],
+) -> AskContext<'a> {
+    AskContext {
+        asked,
+        observations,
+        pending,
+        jump: false,
+    }
+}
 
 const NARROW: [(f64, f64); 14] = [
     (0.8, 3.0),
@@ -45,12 +60,15 @@ fn rkhs(x: f64) -> f64 {
 
 /// 5 Latin hypercube points and 45 model-based iterations; returns the strategy's incumbent.
 fn run(strategy: Strategy, seed: u64) -> f64 {
-    let mut settings = EngineSettings::paper(1, strategy, seed);
+    let mut settings = EngineSettings::defaults(1, strategy, seed);
     settings.initial_design = 5;
     let mut engine = Engine::new(1, settings).unwrap();
     let mut observations = Vec::new();
     for asked in 0..50 {
-        let x = engine.suggest(asked, &observations, &[], 1).remove(0).x;
+        let x = engine
+            .suggest(&ask(asked, &observations, &[]), 1)
+            .remove(0)
+            .x;
         let y = rkhs(x[0]);
         observations.push(Observation { x, y });
     }

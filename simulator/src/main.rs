@@ -112,6 +112,24 @@ enum Cmd {
         #[command(flatten)]
         common: Common,
     },
+    /// The robust maximum of the true quality under the input noise (max_x E[q(x + eps)],
+    /// sigma 0.03 of the range): a grid, its best points re-evaluated by Monte Carlo; as JSON.
+    Robust {
+        #[command(flatten)]
+        common: Common,
+        /// 2 (the object's plane) or 3.
+        #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u8).range(2..=3))]
+        dims: u8,
+        /// Grid points per axis.
+        #[arg(long, default_value_t = grasp_sim::experiment::robust::Effort::FULL.grid)]
+        grid: usize,
+        /// Grid points re-evaluated by Monte Carlo.
+        #[arg(long, default_value_t = grasp_sim::experiment::robust::Effort::FULL.shortlist)]
+        shortlist: usize,
+        /// Monte Carlo samples per re-evaluated point.
+        #[arg(long, default_value_t = grasp_sim::experiment::robust::Effort::FULL.samples)]
+        samples: usize,
+    },
     /// Optimises a grasp on a ubo server over HTTP (ask, simulate, tell), with Monte Carlo
     /// estimates of the incumbent's true quality; writes one CSV row per iteration.
     Optimize(grasp_sim::optimize::Args),
@@ -239,6 +257,29 @@ fn main() -> Result<()> {
                 );
             }
         }
+        Cmd::Robust {
+            common,
+            dims,
+            grid,
+            shortlist,
+            samples,
+        } => {
+            let effort = grasp_sim::experiment::robust::Effort {
+                grid: grid.max(2),
+                shortlist: shortlist.max(1),
+                samples: samples.max(2),
+                ..grasp_sim::experiment::robust::Effort::FULL
+            };
+            let t = std::time::Instant::now();
+            let r = grasp_sim::experiment::robust::robust_maximum(
+                common.object,
+                common.sim(false).config.measure,
+                dims,
+                effort,
+            );
+            eprintln!("{:.1} s", t.elapsed().as_secs_f64());
+            println!("{}", serde_json::to_string(&r)?);
+        }
         Cmd::Optimize(args) => {
             let s = grasp_sim::optimize::run(&args)?;
             println!("{}", describe(&s));
@@ -260,10 +301,16 @@ fn main() -> Result<()> {
         }
         Cmd::Demo(args) => {
             let d = grasp_sim::demo::run(&args)?;
-            println!("{}", describe(&d.summary));
+            let sim = grasp_sim::optimize::simulator(args.object, args.measure);
+            print!("{}", grasp_sim::demo::table(&d, &sim));
+            let csvs: Vec<String> = d
+                .runs
+                .iter()
+                .map(|r| r.summary.out.display().to_string())
+                .collect();
             eprintln!(
                 "wrote {}, {} and {} in {:.0} s",
-                d.summary.out.display(),
+                csvs.join(", "),
                 d.picture.display(),
                 d.plot.display(),
                 d.seconds

@@ -27,7 +27,8 @@ use rayon::prelude::*;
 use serde::Serialize;
 use ubo::wire::{
     AskRequest, AskResponse, Best, CollisionPenalty, Hyperparameters, Incumbent, Outcome,
-    ParameterSpec, Strategy, Study, StudyCreate, TellRequest, Trial,
+    ParameterSpec, PenaltyScale, SigmaPointBounds, Strategy, Study, StudyCreate, TellRequest,
+    Trial, TrialOrigin,
 };
 
 use crate::client::{ApiError, Client};
@@ -38,8 +39,6 @@ use crate::{Measure, ObjectKind, Offset, SimConfig, Simulator};
 pub const MC_SAMPLES: usize = 10;
 /// Standard deviation of the Monte Carlo perturbation, unit-cube units (the paper's sigma_x).
 pub const MC_SIGMA: f64 = 0.03;
-/// The collision penalty's lambda (the paper's).
-pub const PENALTY_LAMBDA: f64 = 0.1;
 
 /// Stream tags of the run seed.
 const TAG_TRIAL: u64 = 0x7431;
@@ -68,6 +67,60 @@ pub enum HyperArg {
     Mcmc,
     /// The posterior mode (fast; for tests and quick looks).
     Map,
+}
+
+/// A wire enum from its JSON name (e.g. `absolute`), for command-line options.
+fn wire_enum<T: serde::de::DeserializeOwned>(s: &str) -> Result<T, String> {
+    serde_json::from_value(serde_json::Value::String(s.to_owned())).map_err(|e| e.to_string())
+}
+
+/// The study settings that differ between the paper's set-up and the server's defaults; unset,
+/// the server's defaults apply.
+#[derive(clap::Args, Clone, Debug, Default, PartialEq)]
+pub struct EngineOptions {
+    /// The paper's set-up: absolute penalty, no separation from observed points (the
+    /// stagnation guard stays on, as in the paper's runs). The options below override single
+    /// settings.
+    #[arg(long)]
+    pub paper: bool,
+    /// Collision penalty scale: qualities (the server's default) or absolute (the paper's).
+    #[arg(long, value_parser = wire_enum::<PenaltyScale>)]
+    pub penalty_scale: Option<PenaltyScale>,
+    /// Sigma points at the boundary: unclipped (the server's default) or clipped.
+    #[arg(long, value_parser = wire_enum::<SigmaPointBounds>)]
+    pub sigma_points: Option<SigmaPointBounds>,
+    /// Separation of suggestions from observed and pending points, in input-noise standard
+    /// deviations (the server's default 0.5; 0 allows replicates).
+    #[arg(long)]
+    pub min_separation: Option<f64>,
+    /// The stagnation guard's limit (the server's default 20; 0 turns it off).
+    #[arg(long)]
+    pub stagnation_jump: Option<u32>,
+    /// Observation noise (standard deviation, quality units; the server's default 1e-4).
+    #[arg(long)]
+    pub observation_noise: Option<f64>,
+}
+
+impl EngineOptions {
+    /// The settings these options give, on top of `create`.
+    fn apply(&self, create: StudyCreate) -> StudyCreate {
+        let (scale, min_separation) = match self.paper {
+            true => (Some(PenaltyScale::Absolute), Some(0.0)),
+            false => (None, None),
+        };
+        let collision_penalty = create.collision_penalty.map(|p| CollisionPenalty {
+            scale: self.penalty_scale.or(scale).unwrap_or(p.scale),
+            ..p
+        });
+        StudyCreate {
+            collision_penalty,
+            sigma_points: self.sigma_points,
+            min_separation: self.min_separation.or(min_separation),
+            stagnation_jump: self.stagnation_jump,
+            observation_noise: self.observation_noise,
+            ..create
+        }
+    }
 }
 
 /// The options of `grasp-sim optimize`.
@@ -108,6 +161,8 @@ pub struct Args {
     /// Kernel hyperparameters: mcmc (default, the paper's) or map.
     #[arg(long, value_enum, default_value = "mcmc")]
     pub hyperparameters: HyperArg,
+    #[command(flatten)]
+    pub engine: EngineOptions,
     /// Output CSV (default: OBJECT-STRATEGY-DIMSd-cp|nocp-seedS.csv).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -131,6 +186,7 @@ impl Args {
             measure: Measure::Volume,
             study: None,
             hyperparameters: HyperArg::Mcmc,
+            engine: EngineOptions::default(),
             out: None,
             quiet: false,
         }
@@ -180,6 +236,8 @@ pub struct McEstimate {
     pub mean: f64,
     /// Sample standard deviation (n - 1).
     pub std: f64,
+    /// Samples that collided (quality 0).
+    pub collisions: usize,
 }
 
 /// One CSV row: the state of the run after one tell.
@@ -188,6 +246,8 @@ pub struct Row {
     /// 1-based, counting this process's tells.
     pub iteration: u32,
     pub trial_id: i64,
+    /// Where the trial's point came from (initial design, acquisition, random jump).
+    pub origin: TrialOrigin,
     /// The trial's hand offset (mm).
     pub offset: Offset,
     /// `quality` or `collision`.
@@ -202,7 +262,7 @@ pub struct Row {
 }
 
 /// The CSV header; one [`Row`] per line below it.
-pub const CSV_HEADER: &str = "iteration,trial_id,dx,dy,dz,outcome,target,incumbent_trial_id,\
+pub const CSV_HEADER: &str = "iteration,trial_id,origin,dx,dy,dz,outcome,target,incumbent_trial_id,\
 incumbent_dx,incumbent_dy,incumbent_dz,incumbent_value,mc_mean,mc_std";
 
 /// What a run did.
@@ -219,7 +279,7 @@ pub struct Summary {
 }
 
 /// The true quality of a trial for the Monte Carlo estimate: 0 for a collision.
-fn true_quality(sim: &Simulator, unit: &[f64], seed: u64) -> f64 {
+pub fn true_quality(sim: &Simulator, unit: &[f64], seed: u64) -> f64 {
     let o = sim.trial_unit(unit, seed);
     if o.collision { 0.0 } else { o.quality }
 }
@@ -227,7 +287,7 @@ fn true_quality(sim: &Simulator, unit: &[f64], seed: u64) -> f64 {
 /// The Monte Carlo seed of an incumbent: from the study seed and the point itself, not the
 /// trial's id, which depends on how studies sharing a server interleave; so an experiment's
 /// estimates are the same however its runs were scheduled.
-fn mc_seed(seed: u64, unit: &[f64]) -> u64 {
+pub fn mc_seed(seed: u64, unit: &[f64]) -> u64 {
     unit.iter()
         .fold(mix(seed, TAG_MC), |h, v| mix(h, v.to_bits()))
 }
@@ -235,23 +295,36 @@ fn mc_seed(seed: u64, unit: &[f64]) -> u64 {
 /// [`MC_SAMPLES`] samples of the true quality at `x + N(0, MC_SIGMA^2 I)` (not clamped to the
 /// unit cube); the draws depend only on `seed`.
 pub fn monte_carlo(sim: &Simulator, x: &[f64], seed: u64) -> McEstimate {
+    monte_carlo_samples(sim, x, seed, MC_SAMPLES)
+}
+
+/// As [`monte_carlo`], with `samples` samples.
+pub fn monte_carlo_samples(sim: &Simulator, x: &[f64], seed: u64, samples: usize) -> McEstimate {
     let mut g = SplitMix64::new(seed);
-    let points: Vec<(Vec<f64>, u64)> = (0..MC_SAMPLES)
+    let points: Vec<(Vec<f64>, u64)> = (0..samples)
         .map(|_| {
             let p = x.iter().map(|&v| v + MC_SIGMA * g.normal()).collect();
             (p, g.next_u64())
         })
         .collect();
-    let q: Vec<f64> = points
+    let outcomes: Vec<(f64, bool)> = points
         .par_iter()
-        .map(|(p, s)| true_quality(sim, p, *s))
+        .map(|(p, s)| {
+            let o = sim.trial_unit(p, *s);
+            (if o.collision { 0.0 } else { o.quality }, o.collision)
+        })
         .collect();
-    let n = q.len() as f64;
-    let mean = q.iter().sum::<f64>() / n;
-    let var = q.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    let n = outcomes.len() as f64;
+    let mean = outcomes.iter().map(|(q, _)| q).sum::<f64>() / n;
+    let var = outcomes
+        .iter()
+        .map(|(q, _)| (q - mean).powi(2))
+        .sum::<f64>()
+        / (n - 1.0);
     McEstimate {
         mean,
         std: var.sqrt(),
+        collisions: outcomes.iter().filter(|(_, c)| *c).count(),
     }
 }
 
@@ -271,9 +344,10 @@ pub fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
         let inc = r.incumbent_offset;
         writeln!(
             f,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.iteration,
             r.trial_id,
+            r.origin.as_str(),
             r.offset.dx,
             r.offset.dy,
             r.offset.dz,
@@ -335,25 +409,22 @@ fn create_study(client: &Client, args: &Args, sim: &Simulator) -> Result<Study> 
         metadata["dz"] = serde_json::json!(sim.z_2d());
     }
     let create = StudyCreate {
-        name: format!("grasp-sim {}", args.run_name()),
-        parameters,
         strategy: args.strategy(),
-        input_noise: None,
-        sigma_point_k: None,
         initial_design: Some(args.init),
         budget: Some(args.init + args.iterations),
         collision_penalty: Some(CollisionPenalty {
             enabled: args.penalty == OnOff::On,
-            lambda: PENALTY_LAMBDA,
+            ..CollisionPenalty::default()
         }),
-        observation_noise: None,
         hyperparameters: match args.hyperparameters {
             HyperArg::Mcmc => None,
             HyperArg::Map => Some(Hyperparameters::Map),
         },
         seed: Some(args.seed),
         metadata: Some(metadata),
+        ..StudyCreate::new(format!("grasp-sim {}", args.run_name()), parameters)
     };
+    let create = args.engine.apply(create);
     client.post("/v1/studies", &create)
 }
 
@@ -482,6 +553,7 @@ pub fn run_with_progress(args: &Args, bar: &ProgressBar) -> Result<Summary> {
         rows.push(Row {
             iteration,
             trial_id: trial.id,
+            origin: trial.origin,
             offset,
             outcome: kind,
             target: told.target,

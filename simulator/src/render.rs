@@ -201,9 +201,35 @@ fn items(sim: &Simulator, out: &TrialOutcome, v: &View) -> Vec<Item> {
 
 /// Draws the grasp of `out` (made by `sim`) in three orthographic views.
 pub fn render_grasp(sim: &Simulator, out: &TrialOutcome, path: &std::path::Path) -> Result<()> {
-    let root = BitMapBackend::new(path, (1500, 620)).into_drawing_area();
+    render_grasps(sim, &[(String::new(), out)], path)
+}
+
+/// Draws several grasps on one object, one row of three orthographic views each, every row
+/// headed by its label.
+pub fn render_grasps(
+    sim: &Simulator,
+    grasps: &[(String, &TrialOutcome)],
+    path: &std::path::Path,
+) -> Result<()> {
+    let rows = grasps.len().max(1) as u32;
+    let root = BitMapBackend::new(path, (1500, 620 * rows)).into_drawing_area();
     root.fill(&WHITE)?;
-    let (title, body) = root.split_vertically(70);
+    for (area, (label, out)) in root.split_evenly((grasps.len(), 1)).iter().zip(grasps) {
+        draw_grasp(area, sim, label, out)?;
+    }
+    root.present()
+        .map_err(|e| anyhow!("writing {}: {e}", path.display()))?;
+    Ok(())
+}
+
+/// One grasp's row: a heading (label, offset, outcome) and three views.
+fn draw_grasp(
+    area: &DrawingArea<BitMapBackend, plotters::coord::Shift>,
+    sim: &Simulator,
+    label: &str,
+    out: &TrialOutcome,
+) -> Result<()> {
+    let (title, body) = area.split_vertically(70);
     let status = if out.collision {
         format!(
             "COLLISION at placement: n_j = {} ({})",
@@ -229,8 +255,13 @@ pub fn render_grasp(sim: &Simulator, out: &TrialOutcome, path: &std::path::Path)
     };
     title.draw(&Text::new(
         format!(
-            "{}  offset dx {:.1} dy {:.1} dz {:.1} mm  ({:?} cone)",
-            out.object, out.offset.dx, out.offset.dy, out.offset.dz, sim.config.quality.cone
+            "{label}{}{}  offset dx {:.1} dy {:.1} dz {:.1} mm  ({:?} cone)",
+            if label.is_empty() { "" } else { ": " },
+            out.object,
+            out.offset.dx,
+            out.offset.dy,
+            out.offset.dz,
+            sim.config.quality.cone
         ),
         (10, 8),
         ("sans-serif", 22).into_font(),
@@ -299,8 +330,6 @@ pub fn render_grasp(sim: &Simulator, out: &TrialOutcome, path: &std::path::Path)
             chart.draw_series(std::iter::once(Circle::new(a, 4, RED.filled())))?;
         }
     }
-    root.present()
-        .map_err(|e| anyhow!("writing {}: {e}", path.display()))?;
     Ok(())
 }
 

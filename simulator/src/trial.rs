@@ -394,6 +394,14 @@ impl Simulator {
         self.trial(self.offset_from_unit(u), seed)
     }
 
+    /// The inverse of [`Simulator::offset_from_unit`]: an offset as a point of the unit cube
+    /// of a `dims`-D study (2: `dz` dropped).
+    pub fn unit_from_offset(&self, o: Offset, dims: usize) -> Vec<f64> {
+        let b = self.bounds();
+        let u = |r: [f64; 2], v: f64| (v - r[0]) / (r[1] - r[0]);
+        [u(b.x, o.dx), u(b.y, o.dy), u(b.z, o.dz)][..dims].to_vec()
+    }
+
     /// Maps a point of the unit cube (`[0,1]^2` with `z = z_2d`, or `[0,1]^3`) to an offset.
     pub fn offset_from_unit(&self, u: &[f64]) -> Offset {
         let b = self.bounds();

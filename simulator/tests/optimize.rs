@@ -61,17 +61,30 @@ fn optimize_glass_2d_ubo_tells_every_trial() {
     assert_eq!(rows.len(), 10);
     let z_2d = grasp_sim::Simulator::new(ObjectKind::Glass).z_2d();
     let mut trials = BTreeSet::new();
+    let c = column;
     for (i, r) in rows.iter().enumerate() {
-        assert_eq!(r.len(), 14, "{r:?}");
-        assert_eq!(r[0], (i + 1).to_string());
-        assert!(trials.insert(r[1].clone()), "trial {} twice", r[1]);
-        assert_eq!(r[4].parse::<f64>().unwrap(), z_2d, "{r:?}");
-        assert!(r[5] == "quality" || r[5] == "collision", "{r:?}");
-        assert!(r[6].parse::<f64>().unwrap().is_finite(), "{r:?}");
-        if !r[7].is_empty() {
-            let v: Vec<f64> = r[8..14].iter().map(|c| c.parse().unwrap()).collect();
+        assert_eq!(r.len(), CSV_HEADER.split(',').count(), "{r:?}");
+        assert_eq!(r[c("iteration")], (i + 1).to_string());
+        let id = &r[c("trial_id")];
+        assert!(trials.insert(id.clone()), "trial {id} twice");
+        let origin = if i < 5 {
+            "initial_design"
+        } else {
+            "acquisition"
+        };
+        assert_eq!(r[c("origin")], origin, "{r:?}");
+        assert_eq!(r[c("dz")].parse::<f64>().unwrap(), z_2d, "{r:?}");
+        let outcome = &r[c("outcome")];
+        assert!(outcome == "quality" || outcome == "collision", "{r:?}");
+        assert!(r[c("target")].parse::<f64>().unwrap().is_finite(), "{r:?}");
+        if !r[c("incumbent_trial_id")].is_empty() {
+            let v: Vec<f64> = r[c("incumbent_dx")..=c("mc_std")]
+                .iter()
+                .map(|c| c.parse().unwrap())
+                .collect();
             assert!(v.iter().all(|x| x.is_finite()), "{r:?}");
-            assert!(v[4] >= 0.0 && v[5] >= 0.0, "MC mean and std: {r:?}");
+            let (mean, std) = (v[v.len() - 2], v[v.len() - 1]);
+            assert!(mean >= 0.0 && std >= 0.0, "MC mean and std: {r:?}");
         }
     }
     assert_eq!(summary.rows.len(), 10);
@@ -87,6 +100,14 @@ fn optimize_glass_2d_ubo_tells_every_trial() {
             .is_some_and(|m| m.mean.is_finite() && m.std.is_finite())
     );
     server.stop().unwrap();
+}
+
+/// The index of a CSV column.
+fn column(name: &str) -> usize {
+    CSV_HEADER
+        .split(',')
+        .position(|h| h == name)
+        .unwrap_or_else(|| panic!("no column {name}"))
 }
 
 #[test]
@@ -115,32 +136,27 @@ fn two_processes_share_one_study() {
         .post(
             "/v1/studies",
             &StudyCreate {
-                name: "shared".into(),
-                parameters: vec![
-                    ParameterSpec {
-                        name: "dx".into(),
-                        low: b.x[0],
-                        high: b.x[1],
-                    },
-                    ParameterSpec {
-                        name: "dy".into(),
-                        low: b.y[0],
-                        high: b.y[1],
-                    },
-                ],
                 strategy: Strategy::Ubo,
-                input_noise: None,
-                sigma_point_k: None,
                 initial_design: Some(8),
                 budget: Some(budget),
-                collision_penalty: Some(CollisionPenalty {
-                    enabled: true,
-                    lambda: 0.1,
-                }),
-                observation_noise: None,
-                hyperparameters: None,
+                collision_penalty: Some(CollisionPenalty::default()),
                 seed: Some(5),
                 metadata: Some(serde_json::json!({"object": "glass", "dims": 2})),
+                ..StudyCreate::new(
+                    "shared",
+                    vec![
+                        ParameterSpec {
+                            name: "dx".into(),
+                            low: b.x[0],
+                            high: b.x[1],
+                        },
+                        ParameterSpec {
+                            name: "dy".into(),
+                            low: b.y[0],
+                            high: b.y[1],
+                        },
+                    ],
+                )
             },
         )
         .unwrap();
@@ -234,15 +250,20 @@ fn a_run_does_not_depend_on_other_studies_on_the_server() {
             .map(|r| {
                 r.into_iter()
                     .enumerate()
-                    .filter(|(k, _)| *k != 1 && *k != 7)
+                    .filter(|(k, _)| *k != column("trial_id") && *k != column("incumbent_trial_id"))
                     .map(|(_, v)| v)
                     .collect()
             })
             .collect()
     };
     let (a, b) = (strip("alone.csv"), strip("shifted.csv"));
+    let mc = CSV_HEADER
+        .split(',')
+        .filter(|h| *h != "trial_id" && *h != "incumbent_trial_id")
+        .position(|h| h == "mc_mean")
+        .unwrap();
     assert!(
-        a.iter().any(|r| !r[11].is_empty()),
+        a.iter().any(|r| !r[mc].is_empty()),
         "some MC estimates: {a:?}"
     );
     assert_eq!(a, b);

@@ -139,24 +139,19 @@ async fn run_in(
 
 fn study_request(name: &str, dims: usize, initial_design: u32) -> wire::StudyCreate {
     wire::StudyCreate {
-        name: name.to_owned(),
-        parameters: (0..dims)
-            .map(|i| wire::ParameterSpec {
-                name: format!("x{i}"),
-                low: 0.0,
-                high: 1.0,
-            })
-            .collect(),
         strategy: wire::Strategy::Ubo,
-        input_noise: None,
-        sigma_point_k: None,
         initial_design: Some(initial_design),
-        budget: None,
-        collision_penalty: None,
-        observation_noise: None,
-        hyperparameters: None,
         seed: Some(1),
-        metadata: None,
+        ..wire::StudyCreate::new(
+            name,
+            (0..dims)
+                .map(|i| wire::ParameterSpec {
+                    name: format!("x{i}"),
+                    low: 0.0,
+                    high: 1.0,
+                })
+                .collect(),
+        )
     }
 }
 

@@ -3,6 +3,8 @@
 
 use crate::storage::{NewStudy, StudyRecord, TrialCounts, TrialRecord};
 use crate::study::engine::{SettingsError, validate};
+use crate::study::outcome::{PenaltyScale, QualityRange};
+use crate::study::settings::SigmaPointBounds;
 use crate::study::space::SpaceError;
 use crate::study::{
     self, CollisionPenalty, EngineSettings, Hyperparameters, Outcome, Parameter, Space, Strategy,
@@ -38,7 +40,8 @@ pub fn new_study(request: wire::StudyCreate) -> Result<NewStudy, ApiError> {
         wire::Strategy::Ubo => Strategy::Ubo,
         wire::Strategy::Bo => Strategy::Bo,
     };
-    let defaults = EngineSettings::paper(dims, strategy, request.seed.unwrap_or_else(rand::random));
+    let defaults =
+        EngineSettings::defaults(dims, strategy, request.seed.unwrap_or_else(rand::random));
     let metadata = request
         .metadata
         .unwrap_or_else(|| serde_json::Value::Object(Default::default()));
@@ -56,6 +59,9 @@ pub fn new_study(request: wire::StudyCreate) -> Result<NewStudy, ApiError> {
             Some(wire::InputNoise::PerParameter(v)) => v,
         },
         sigma_point_k: request.sigma_point_k.unwrap_or(defaults.sigma_point_k),
+        sigma_points: request
+            .sigma_points
+            .map_or(defaults.sigma_points, sigma_point_bounds),
         initial_design: request
             .initial_design
             .map_or(defaults.initial_design, |n| n as usize),
@@ -65,7 +71,15 @@ pub fn new_study(request: wire::StudyCreate) -> Result<NewStudy, ApiError> {
         collision_penalty: CollisionPenalty {
             enabled: penalty.enabled,
             lambda: penalty.lambda,
+            scale: match penalty.scale {
+                wire::PenaltyScale::Qualities => PenaltyScale::Qualities,
+                wire::PenaltyScale::Absolute => PenaltyScale::Absolute,
+            },
         },
+        min_separation: request.min_separation.unwrap_or(defaults.min_separation),
+        stagnation_jump: request
+            .stagnation_jump
+            .map_or(defaults.stagnation_jump, |n| n as usize),
         hyperparameters: match request.hyperparameters {
             None => defaults.hyperparameters.clone(),
             Some(wire::Hyperparameters::Mcmc {
@@ -133,6 +147,7 @@ fn settings_error(e: SettingsError) -> ApiError {
         SettingsError::ObservationNoise => "/observation_noise",
         SettingsError::Lambda => "/collision_penalty/lambda",
         SettingsError::Particles => "/hyperparameters/particles",
+        SettingsError::MinSeparation => "/min_separation",
         SettingsError::FixedHyperparameters { .. } => "/hyperparameters",
     };
     ApiError::invalid(pointer, e.to_string())
@@ -246,7 +261,20 @@ pub fn assignment(space: &Space, unit: &[f64]) -> wire::Assignment {
         .collect()
 }
 
-pub fn trial(record: &TrialRecord, study: &StudyRecord) -> wire::Trial {
+fn sigma_point_bounds(bounds: wire::SigmaPointBounds) -> SigmaPointBounds {
+    match bounds {
+        wire::SigmaPointBounds::Clipped => SigmaPointBounds::Clipped,
+        wire::SigmaPointBounds::Unclipped => SigmaPointBounds::Unclipped,
+    }
+}
+
+/// A pending trial (it has no target yet).
+pub fn pending_trial(record: &TrialRecord, study: &StudyRecord) -> wire::Trial {
+    trial(record, study, &QualityRange::default())
+}
+
+/// A trial, its target computed with the qualities the study has seen.
+pub fn trial(record: &TrialRecord, study: &StudyRecord, qualities: &QualityRange) -> wire::Trial {
     wire::Trial {
         id: record.id,
         study_id: record.study_id,
@@ -260,7 +288,7 @@ pub fn trial(record: &TrialRecord, study: &StudyRecord) -> wire::Trial {
         target: record
             .outcome
             .as_ref()
-            .and_then(|o| o.target(&study.settings.collision_penalty)),
+            .and_then(|o| o.target(&study.settings.collision_penalty, qualities)),
         created_at: record.created_at.clone(),
         finished_at: record.finished_at.clone(),
     }
@@ -300,12 +328,22 @@ pub fn study(record: &StudyRecord, counts: &TrialCounts) -> wire::Study {
             strategy: strategy(s.strategy),
             input_noise: s.input_noise.clone(),
             sigma_point_k: s.sigma_point_k,
+            sigma_points: match s.sigma_points {
+                SigmaPointBounds::Clipped => wire::SigmaPointBounds::Clipped,
+                SigmaPointBounds::Unclipped => wire::SigmaPointBounds::Unclipped,
+            },
             initial_design: s.initial_design as u32,
             observation_noise: s.observation_noise,
             collision_penalty: wire::CollisionPenalty {
                 enabled: s.collision_penalty.enabled,
                 lambda: s.collision_penalty.lambda,
+                scale: match s.collision_penalty.scale {
+                    PenaltyScale::Qualities => wire::PenaltyScale::Qualities,
+                    PenaltyScale::Absolute => wire::PenaltyScale::Absolute,
+                },
             },
+            min_separation: s.min_separation,
+            stagnation_jump: s.stagnation_jump as u32,
             hyperparameters: match &s.hyperparameters {
                 Hyperparameters::Mcmc {
                     particles,

@@ -77,7 +77,7 @@ impl EngineSlot {
         db: &Db,
         study: &StudyRecord,
     ) -> Result<ModelData, ApiError> {
-        Ok(self.model(db, study).await?.data())
+        Ok(self.model(db, study).await?.data(&study.settings))
     }
 
     /// Runs `call` on the study's engine on the blocking thread pool.

@@ -7,6 +7,9 @@ use std::collections::BTreeMap;
 
 use crate::storage::{Db, StorageError, StudyRecord, TrialRecord};
 use crate::study::engine::Observation;
+use crate::study::outcome::QualityRange;
+use crate::study::stagnation::{self, Step};
+use crate::study::{EngineSettings, Outcome};
 use crate::wire::{Id, TrialOrigin, TrialState};
 
 /// What the engine needs of a study's trials.
@@ -18,14 +21,32 @@ pub struct ModelData {
     pub observed_trials: Vec<Id>,
     /// The points of pending trials.
     pub pending: Vec<Vec<f64>>,
+    /// Whether the stagnation guard calls for a random jump.
+    pub jump: bool,
+}
+
+/// A completed trial as the model sees it.
+#[derive(Debug, Clone)]
+struct Modelled {
+    point: Vec<f64>,
+    outcome: Outcome,
+    origin: TrialOrigin,
+}
+
+/// A pending trial.
+#[derive(Debug, Clone)]
+struct Pending {
+    point: Vec<f64>,
+    origin: TrialOrigin,
 }
 
 #[derive(Debug, Default)]
 pub struct ModelCache {
     /// The largest trial id applied; every trial up to it is known.
     last_seen: Id,
-    observations: BTreeMap<Id, Observation>,
-    pending: BTreeMap<Id, Vec<f64>>,
+    modelled: BTreeMap<Id, Modelled>,
+    pending: BTreeMap<Id, Pending>,
+    qualities: QualityRange,
     /// Trials created by ask.
     asked: u64,
     /// Trials created by ask and abandoned.
@@ -40,32 +61,40 @@ impl ModelCache {
             .trials_changed(study.id, self.last_seen, &watched)
             .await?;
         for trial in changed {
-            self.apply(trial, study);
+            self.apply(trial);
         }
         Ok(())
     }
 
-    fn apply(&mut self, trial: TrialRecord, study: &StudyRecord) {
+    fn apply(&mut self, trial: TrialRecord) {
         let asked = trial.origin != TrialOrigin::Imported;
         if trial.id > self.last_seen {
             self.last_seen = trial.id;
             self.asked += u64::from(asked);
         }
         self.pending.remove(&trial.id);
-        match trial.state {
-            TrialState::Pending => {
-                self.pending.insert(trial.id, trial.point);
+        match (trial.state, trial.outcome) {
+            (TrialState::Pending, _) => {
+                let pending = Pending {
+                    point: trial.point,
+                    origin: trial.origin,
+                };
+                self.pending.insert(trial.id, pending);
             }
-            TrialState::Completed => {
-                let penalty = &study.settings.collision_penalty;
-                if let Some(y) = trial.outcome.as_ref().and_then(|o| o.target(penalty)) {
-                    let observation = Observation { x: trial.point, y };
-                    self.observations.insert(trial.id, observation);
+            (TrialState::Completed, Some(outcome)) => {
+                if let Some(q) = outcome.quality() {
+                    self.qualities.include(q);
                 }
+                let modelled = Modelled {
+                    point: trial.point,
+                    outcome,
+                    origin: trial.origin,
+                };
+                self.modelled.insert(trial.id, modelled);
             }
             // Seen once: either new, or leaving the watched pending trials.
-            TrialState::Abandoned => self.asked_abandoned += u64::from(asked),
-            TrialState::Failed => {}
+            (TrialState::Abandoned, _) => self.asked_abandoned += u64::from(asked),
+            (TrialState::Completed | TrialState::Failed, _) => {}
         }
     }
 
@@ -79,11 +108,43 @@ impl ModelCache {
         self.asked - self.asked_abandoned
     }
 
-    pub fn data(&self) -> ModelData {
+    /// The model data under `settings`: targets (the collision penalty scaled by the qualities
+    /// seen so far), pending points and the stagnation guard's verdict.
+    pub fn data(&self, settings: &EngineSettings) -> ModelData {
+        let penalty = &settings.collision_penalty;
+        let targets: Vec<(Id, &Modelled, f64)> = self
+            .modelled
+            .iter()
+            .filter_map(|(id, m)| Some((*id, m, m.outcome.target(penalty, &self.qualities)?)))
+            .collect();
+        let steps: Vec<Step> = targets
+            .iter()
+            .map(|(_, m, y)| Step {
+                target: *y,
+                model_based: m.origin == TrialOrigin::Acquisition,
+                jump: m.origin == TrialOrigin::Random,
+            })
+            .collect();
+        let jump_pending = self
+            .pending
+            .values()
+            .any(|p| p.origin == TrialOrigin::Random);
         ModelData {
-            observations: self.observations.values().cloned().collect(),
-            observed_trials: self.observations.keys().copied().collect(),
-            pending: self.pending.values().cloned().collect(),
+            jump: stagnation::jump_due(
+                &steps,
+                jump_pending,
+                settings.observation_noise,
+                settings.stagnation_jump,
+            ),
+            observations: targets
+                .iter()
+                .map(|(_, m, y)| Observation {
+                    x: m.point.clone(),
+                    y: *y,
+                })
+                .collect(),
+            observed_trials: targets.iter().map(|(id, _, _)| *id).collect(),
+            pending: self.pending.values().map(|p| p.point.clone()).collect(),
         }
     }
 }

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use crate::storage::{AskedTrial, StudyRecord};
-use crate::study::engine::{Incumbent, Origin, Suggestion};
+use crate::study::engine::{AskContext, Incumbent, Origin, Suggestion};
 use crate::wire::{self, Id, TrialOrigin};
 
 use super::AppState;
@@ -47,7 +47,10 @@ pub async fn ask(
         if !held.is_empty() {
             return Ok(Asked {
                 response: wire::AskResponse {
-                    trials: held.iter().map(|t| convert::trial(t, &study)).collect(),
+                    trials: held
+                        .iter()
+                        .map(|t| convert::pending_trial(t, &study))
+                        .collect(),
                     resumed: true,
                 },
                 engine_time: None,
@@ -57,10 +60,16 @@ pub async fn ask(
     let model = slot.model(&state.db, &study).await?;
     check_budget(&study, model.budget_used(), count)?;
     let asked = model.asked() as usize;
-    let data = model.data();
+    let data = model.data(&study.settings);
     let run = slot
         .run(&study, move |engine| {
-            engine.suggest(asked, &data.observations, &data.pending, count as usize)
+            let context = AskContext {
+                asked,
+                observations: &data.observations,
+                pending: &data.pending,
+                jump: data.jump,
+            };
+            engine.suggest(&context, count as usize)
         })
         .await?;
     let trials = match asked_trials(&study, run.value, count) {
@@ -84,7 +93,10 @@ pub async fn ask(
     };
     Ok(Asked {
         response: wire::AskResponse {
-            trials: stored.iter().map(|t| convert::trial(t, &study)).collect(),
+            trials: stored
+                .iter()
+                .map(|t| convert::pending_trial(t, &study))
+                .collect(),
             resumed: false,
         },
         engine_time: Some(run.elapsed),

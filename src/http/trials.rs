@@ -93,7 +93,8 @@ pub async fn tell(
         }
         TellResult::NotFound => return Err(ApiError::TrialNotFound { study_id, trial_id }),
     };
-    Ok(axum::Json(convert::trial(&trial, &study)))
+    let qualities = state.db.quality_range(study_id).await?;
+    Ok(axum::Json(convert::trial(&trial, &study, &qualities)))
 }
 
 /// Tell without ask: add a finished trial at given parameters, for example an earlier
@@ -113,9 +114,10 @@ pub async fn import(
     let point = convert::unit_point(&study.space, &request.parameters, "/parameters")?;
     let outcome = convert::outcome(request.outcome, "/outcome")?;
     let trial = state.db.import(study_id, &point, &outcome).await?;
+    let qualities = state.db.quality_range(study_id).await?;
     Ok((
         StatusCode::CREATED,
-        axum::Json(convert::trial(&trial, &study)),
+        axum::Json(convert::trial(&trial, &study, &qualities)),
     ))
 }
 
@@ -136,8 +138,12 @@ pub async fn list(
         .db
         .trials(study_id, query.state, limit, offset)
         .await?;
+    let qualities = state.db.quality_range(study_id).await?;
     Ok(axum::Json(Page {
-        items: trials.iter().map(|t| convert::trial(t, &study)).collect(),
+        items: trials
+            .iter()
+            .map(|t| convert::trial(t, &study, &qualities))
+            .collect(),
         total,
         offset,
         limit,
@@ -161,5 +167,6 @@ pub async fn get(
         .trial(study_id, trial_id)
         .await?
         .ok_or(ApiError::TrialNotFound { study_id, trial_id })?;
-    Ok(axum::Json(convert::trial(&trial, &study)))
+    let qualities = state.db.quality_range(study_id).await?;
+    Ok(axum::Json(convert::trial(&trial, &study, &qualities)))
 }

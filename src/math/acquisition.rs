@@ -49,17 +49,20 @@ multiversion! {
 /// x0 = x, x(+-i) = x +- (sqrt((d + k) Sigma))_i, w0 = k / (d + k), w(+-i) = 1 / (2 (d + k)).
 /// For a diagonal Sigma the matrix square root's i-th column is sqrt(d + k) sd_i e_i.
 ///
-/// Sigma points are not clipped to the unit cube: the input noise really does move the hand past
-/// the search bounds, and the GP extrapolates there (towards the data mean, with growing
-/// variance). This follows the method authors' code; clipping would pile the noise's mass onto
-/// the boundary and make boundary points look safer than they are.
+/// Unclipped sigma points (the method authors' code) may leave the unit cube, where the GP
+/// extrapolates (towards the data mean, with growing variance) and no observation can ever
+/// resolve the model; [`SigmaPoints::clipped`] clamps every sigma point into the cube, onto the
+/// face it crossed (another reimplementation's choice), so that UEI at the boundary is made of
+/// values that observations at the boundary can change.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SigmaPoints {
     offsets: Vec<Vec<f64>>,
     weights: Vec<f64>,
+    clipped: bool,
 }
 
 impl SigmaPoints {
+    /// Unclipped sigma points.
     pub fn new(noise_sd: &[f64], k: f64) -> Self {
         let d = noise_sd.len();
         let scale = (d as f64 + k).sqrt();
@@ -73,7 +76,34 @@ impl SigmaPoints {
                 weights.push(1.0 / (2.0 * (d as f64 + k)));
             }
         }
-        Self { offsets, weights }
+        Self {
+            offsets,
+            weights,
+            clipped: false,
+        }
+    }
+
+    /// The same sigma points, clamped into the unit cube.
+    pub fn clipped(self) -> Self {
+        Self {
+            clipped: true,
+            ..self
+        }
+    }
+
+    /// Whether sigma points are clamped into the unit cube.
+    pub fn is_clipped(&self) -> bool {
+        self.clipped
+    }
+
+    /// Coordinate `value` of a sigma point, clamped into [0, 1] when clipped.
+    #[inline]
+    pub fn place(&self, value: f64) -> f64 {
+        if self.clipped {
+            value.clamp(0.0, 1.0)
+        } else {
+            value
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -96,7 +126,7 @@ impl SigmaPoints {
     pub fn expand(&self, points: MatRef<'_, f64>) -> Mat<f64> {
         let s = self.len();
         Mat::from_fn(points.nrows() * s, points.ncols(), |r, c| {
-            points[(r / s, c)] + self.offsets[r % s][c]
+            self.place(points[(r / s, c)] + self.offsets[r % s][c])
         })
     }
 
@@ -182,5 +212,19 @@ mod tests {
             assert_eq!(path, portable, "{isa:?}");
         }
         assert_eq!(expected_improvements(&[2.0], &[0.0], 1.5), [0.5]);
+    }
+
+    #[test]
+    fn clipped_sigma_points_stay_in_the_cube() {
+        let sd = [0.03, 0.05];
+        let x = Mat::from_fn(2, 2, |r, c| [[0.01, 0.5], [0.99, 1.0]][r][c]);
+        let free = SigmaPoints::new(&sd, 1.0).expand(x.as_ref());
+        let clipped = SigmaPoints::new(&sd, 1.0).clipped().expand(x.as_ref());
+        assert!((0..free.nrows()).any(|r| (0..2).any(|c| !(0.0..=1.0).contains(&free[(r, c)]))));
+        for r in 0..free.nrows() {
+            for c in 0..2 {
+                assert_eq!(clipped[(r, c)], free[(r, c)].clamp(0.0, 1.0));
+            }
+        }
     }
 }

@@ -22,7 +22,7 @@ pub fn unscented_lattice_stage<R: Rng>(
     rng: &mut R,
 ) -> Option<GlobalStage> {
     let lattice = SigmaLattice::new(sigma, max_evaluations, rng)?;
-    let ei = mixture.expected_improvement(lattice.evaluation_points().as_ref(), incumbent);
+    let ei = mixture.expected_improvement(lattice.evaluation_points(sigma).as_ref(), incumbent);
     Some(lattice.unscented(sigma, &ei))
 }
 
@@ -86,13 +86,15 @@ impl SigmaLattice {
             .collect()
     }
 
-    /// The points at which EI is needed, as rows: the interior nodes and their margin.
-    pub fn evaluation_points(&self) -> Mat<f64> {
+    /// The points at which EI is needed, as rows: the interior nodes and their margin. The
+    /// margin lies outside the unit cube (and only its nodes do); for clipped sigma points a
+    /// margin node stands for the sigma point it is, clamped onto the face it crossed.
+    pub fn evaluation_points(&self, sigma: &SigmaPoints) -> Mat<f64> {
         let extended = self.extended();
         let strides = Self::strides(&extended);
         let total: usize = extended.iter().product();
         Mat::from_fn(total, self.counts.len(), |flat, axis| {
-            self.coordinate(flat, axis, &strides, &extended)
+            sigma.place(self.coordinate(flat, axis, &strides, &extended))
         })
     }
 
@@ -126,13 +128,20 @@ mod tests {
     use super::*;
     use crate::math::seeded_rng;
 
-    /// Lattice UEI equals the sigma-point average computed point by point.
+    /// Lattice UEI equals the sigma-point average computed point by point, for unclipped and
+    /// clipped sigma points.
     #[test]
     fn lattice_uei_equals_direct_uei() {
-        let sigma = SigmaPoints::new(&[0.05, 0.08], 1.0);
+        for clipped in [false, true] {
+            let sigma = SigmaPoints::new(&[0.05, 0.08], 1.0);
+            lattice_matches_direct(if clipped { sigma.clipped() } else { sigma });
+        }
+    }
+
+    fn lattice_matches_direct(sigma: SigmaPoints) {
         let lattice = SigmaLattice::new(&sigma, 10_000, &mut seeded_rng(&[1])).unwrap();
         let f = |x: &[f64]| (3.0 * x[0]).sin() + x[1] * x[1] - 0.3 * x[0] * x[1];
-        let points = lattice.evaluation_points();
+        let points = lattice.evaluation_points(&sigma);
         let ei: Vec<f64> = (0..points.nrows())
             .map(|i| f(&[points[(i, 0)], points[(i, 1)]]))
             .collect();
@@ -151,7 +160,7 @@ mod tests {
                 .offsets()
                 .iter()
                 .zip(sigma.weights())
-                .map(|(o, w)| w * f(&[node[0] + o[0], node[1] + o[1]]))
+                .map(|(o, w)| w * f(&[sigma.place(node[0] + o[0]), sigma.place(node[1] + o[1])]))
                 .sum();
             assert!((direct - v).abs() < 1e-12, "{direct} vs {v}");
         }

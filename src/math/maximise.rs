@@ -261,17 +261,26 @@ impl GlobalStage {
         &self.values
     }
 
-    /// Sets the value of every point for which `excluded` holds to minus infinity.
-    pub fn exclude(&mut self, excluded: impl Fn(&[f64]) -> bool) {
-        for (v, x) in self
-            .values
-            .iter_mut()
-            .zip(self.coords.chunks_exact(self.dims))
-        {
-            if excluded(x) {
-                *v = f64::NEG_INFINITY;
-            }
-        }
+    /// The point that lies farthest, by `distance`, from the nearest of `others` (the first
+    /// point when there are no others).
+    pub fn farthest_from(
+        &self,
+        others: &[Vec<f64>],
+        distance: impl Fn(&[f64], &[f64]) -> f64,
+    ) -> Vec<f64> {
+        let nearest = |x: &[f64]| {
+            others
+                .iter()
+                .map(|o| distance(o, x))
+                .fold(f64::INFINITY, f64::min)
+        };
+        let best = (0..self.len()).map(|i| (i, nearest(self.point(i)))).fold(
+            (0, f64::NEG_INFINITY),
+            |best, (i, d)| {
+                if d > best.1 { (i, d) } else { best }
+            },
+        );
+        self.point(best.0).to_vec()
     }
 
     /// Adds `points`, evaluated by `f` in one batch.
@@ -298,16 +307,19 @@ pub fn maximise_unit_cube<R: Rng>(
     global.extend(extra.iter().cloned());
     let mut stage = GlobalStage::new(dims);
     stage.extend(global, f);
-    refine(f, stage, dims, settings)
+    refine(f, &stage, dims, settings, &|_| false).expect("a global stage has a start")
 }
 
-/// The local stage: compass search from the best distinct points of `stage`.
+/// The local stage: compass search from the best distinct points of `stage` for which
+/// `excluded` does not hold (`f` is expected to give excluded points minus infinity, so that
+/// no search moves onto one). None when every point of the stage is excluded.
 pub fn refine(
     f: &mut impl FnMut(&[Vec<f64>]) -> Vec<f64>,
-    stage: GlobalStage,
+    stage: &GlobalStage,
     dims: usize,
     settings: &MaximiserSettings,
-) -> (Vec<f64>, f64) {
+    excluded: &impl Fn(&[f64]) -> bool,
+) -> Option<(Vec<f64>, f64)> {
     let values = stage.values();
     let mut order: Vec<usize> = (0..stage.len()).collect();
     order.sort_by(|&a, &b| values[b].total_cmp(&values[a]).then(a.cmp(&b)));
@@ -318,12 +330,14 @@ pub fn refine(
         if starts.len() == settings.local_starts {
             break;
         }
-        let far = starts
-            .iter()
-            .all(|(s, _)| distance(s, stage.point(i)) > spacing);
-        if far {
-            starts.push((stage.point(i).to_vec(), values[i]));
+        let x = stage.point(i);
+        let far = starts.iter().all(|(s, _)| distance(s, x) > spacing);
+        if far && !excluded(x) {
+            starts.push((x.to_vec(), values[i]));
         }
+    }
+    if starts.is_empty() {
+        return None;
     }
     let lower = vec![0.0; dims];
     let upper = vec![1.0; dims];
@@ -336,11 +350,13 @@ pub fn refine(
         settings.min_step,
         settings.max_rounds,
     );
-    refined
-        .into_iter()
-        .fold((Vec::new(), f64::NEG_INFINITY), |best, (x, v)| {
-            if v > best.1 { (x, v) } else { best }
-        })
+    Some(
+        refined
+            .into_iter()
+            .fold((Vec::new(), f64::NEG_INFINITY), |best, (x, v)| {
+                if v > best.1 { (x, v) } else { best }
+            }),
+    )
 }
 
 #[cfg(test)]
@@ -444,7 +460,10 @@ mod tests {
                 .expect("the lattice fits");
                 let top_up = latin_hypercube(budget.saturating_sub(stage.len()), dims, &mut rng);
                 stage.extend(top_up, &mut f);
-                let (x, v) = refine(&mut f, stage, dims, &MaximiserSettings::default());
+                let (x, v) = refine(&mut f, &stage, dims, &MaximiserSettings::default(), &|_| {
+                    false
+                })
+                .expect("a start");
                 assert!((v - f(&[x])[0]).abs() <= 1e-12 * v.abs());
                 assert!(
                     v >= grid_max * (1.0 - 1e-3),

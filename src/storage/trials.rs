@@ -2,6 +2,7 @@
 
 use crate::study::Outcome;
 use crate::study::engine::ChainState;
+use crate::study::outcome::QualityRange;
 use crate::wire::{Id, TrialOrigin, TrialState};
 
 use super::{Db, Result, StorageError, points, to_json, unsigned};
@@ -337,6 +338,18 @@ impl Db {
         .fetch_all(&self.read)
         .await?;
         records(rows)
+    }
+
+    /// The lowest and highest quality told to a study: the scale of its collision penalty.
+    pub async fn quality_range(&self, study_id: Id) -> Result<QualityRange> {
+        let (low, high): (Option<f64>, Option<f64>) = sqlx::query_as(
+            "SELECT MIN(quality), MAX(quality) FROM trials
+             WHERE study_id = ? AND state = 'completed' AND outcome = 'quality'",
+        )
+        .bind(study_id)
+        .fetch_one(&self.read)
+        .await?;
+        Ok(QualityRange::of(low.into_iter().chain(high)))
     }
 
     /// The number of trials in each state, over all studies.

@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use super::engine::{Engine, Observation};
+use super::engine::{AskContext, Engine, Observation};
 use super::settings::{EngineSettings, Strategy};
 use crate::math::design::latin_hypercube;
 use crate::math::seeded_rng;
@@ -95,7 +95,7 @@ pub fn run(args: &EngineBenchArgs) -> EngineBenchReport {
         BenchStrategy::Ubo => Strategy::Ubo,
         BenchStrategy::Bo => Strategy::Bo,
     };
-    let settings = EngineSettings::paper(dims, strategy, 0);
+    let settings = EngineSettings::defaults(dims, strategy, 0);
     let max_n = args.sizes.iter().copied().max().unwrap_or(0);
     let observations: Vec<Observation> = latin_hypercube(max_n, dims, &mut seeded_rng(&[2024]))
         .into_iter()
@@ -121,7 +121,13 @@ pub fn run(args: &EngineBenchArgs) -> EngineBenchReport {
             s.seed = r as u64;
             let mut engine = Engine::restore(dims, s, chain.clone()).expect("valid settings");
             let start = Instant::now();
-            let suggestion = engine.suggest(ASKED_PAST_DESIGN, &observations[..n], &[], 1);
+            let context = AskContext {
+                asked: ASKED_PAST_DESIGN,
+                observations: &observations[..n],
+                pending: &[],
+                jump: false,
+            };
+            let suggestion = engine.suggest(&context, 1);
             times.push(start.elapsed().as_secs_f64() * 1e3);
             assert_eq!(suggestion.len(), 1);
         }

@@ -6,7 +6,8 @@ use rand::RngExt;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::settings::{EngineSettings, Hyperparameters, Strategy};
+use super::separation::Separation;
+use super::settings::{EngineSettings, Hyperparameters, SigmaPointBounds, Strategy};
 use crate::math::acquisition::SigmaPoints;
 use crate::math::design::latin_hypercube;
 use crate::math::gp::GaussianProcess;
@@ -17,7 +18,7 @@ use crate::math::kernel::PairwiseDifferences;
 use crate::math::lattice::unscented_lattice_stage;
 use crate::math::maximise::{GlobalStage, MaximiserSettings, refine, to_matrix};
 use crate::math::mixture::Mixture;
-use crate::math::{distance, mix_seed, seeded_rng};
+use crate::math::{mix_seed, seeded_rng};
 
 /// One modelled observation: a unit-cube point and its model target (quality, or penalised
 /// collision; see [`super::outcome::Outcome::target`]).
@@ -35,8 +36,24 @@ pub enum Origin {
     InitialDesign { index: usize },
     /// The maximiser of the acquisition function.
     Acquisition,
-    /// A uniform random point: past the initial design with no modelled observation yet.
+    /// A uniform random point: past the initial design with no modelled observation yet, or
+    /// the stagnation guard's jump.
     Random,
+}
+
+/// What the engine is told about a study when it is asked for points.
+#[derive(Debug, Clone, Copy)]
+pub struct AskContext<'a> {
+    /// How many points the study has handed out before (initial-design points are served
+    /// while this is below the initial design's size).
+    pub asked: usize,
+    /// The modelled observations.
+    pub observations: &'a [Observation],
+    /// Points handed out and not yet told.
+    pub pending: &'a [Vec<f64>],
+    /// The stagnation guard fired (see [`super::stagnation`]): the first model-based point of
+    /// this ask is a random jump.
+    pub jump: bool,
 }
 
 /// A point proposed for evaluation.
@@ -99,6 +116,8 @@ pub enum SettingsError {
     Lambda,
     #[error("MCMC needs at least one particle")]
     Particles,
+    #[error("min_separation must be finite and non-negative")]
+    MinSeparation,
     #[error(
         "fixed hyperparameters need {dims} positive length-scales and a positive signal variance"
     )]
@@ -126,6 +145,9 @@ pub fn validate(dims: usize, s: &EngineSettings) -> Result<(), SettingsError> {
     if !(lambda.is_finite() && lambda >= 0.0) {
         return Err(SettingsError::Lambda);
     }
+    if !(s.min_separation.is_finite() && s.min_separation >= 0.0) {
+        return Err(SettingsError::MinSeparation);
+    }
     match &s.hyperparameters {
         Hyperparameters::Mcmc { particles, .. } if *particles == 0 => Err(SettingsError::Particles),
         Hyperparameters::Fixed {
@@ -147,9 +169,9 @@ const STREAM_CHAIN: u64 = 2;
 const STREAM_MAXIMISER: u64 = 3;
 const STREAM_RANDOM: u64 = 4;
 
-/// Suggestions closer than this (unit-cube distance) to a pending or already chosen point are
-/// refused by the maximiser, so concurrent asks always get distinct points.
-const MIN_SEPARATION: f64 = 1e-6;
+/// How many uniform draws a random point may take to land outside the separation of every
+/// observed and pending point (each draw almost always does).
+const RANDOM_DRAWS: usize = 64;
 
 /// The engine of one study. It caches the fitted model between calls; everything it returns is a
 /// deterministic function of its settings, the chain state it was restored with, and the
@@ -160,6 +182,7 @@ pub struct Engine {
     chain: Option<ChainState>,
     design: Vec<Vec<f64>>,
     sigma: SigmaPoints,
+    separation: Separation,
     maximiser: MaximiserSettings,
     fitted: Option<Fitted>,
 }
@@ -219,12 +242,18 @@ impl Engine {
             &mut seeded_rng(&[settings.seed, STREAM_DESIGN]),
         );
         let sigma = SigmaPoints::new(&settings.input_noise, settings.sigma_point_k);
+        let sigma = match settings.sigma_points {
+            SigmaPointBounds::Unclipped => sigma,
+            SigmaPointBounds::Clipped => sigma.clipped(),
+        };
+        let separation = Separation::new(&settings.input_noise, settings.min_separation);
         Ok(Self {
             dims,
             settings,
             chain,
             design,
             sigma,
+            separation,
             maximiser: MaximiserSettings::default(),
             fitted: None,
         })
@@ -254,18 +283,19 @@ impl Engine {
         self.chain.as_ref()
     }
 
-    /// Proposes `count` points. `asked` is how many points this study has handed out before
-    /// (initial-design points are served while `asked < initial_design`); `pending` are points
-    /// handed out and not yet told. Pending points, and the earlier points of this batch, enter
-    /// the model as fantasies at the mixture mean ("kriging believer"), so every suggestion
-    /// differs from them.
-    pub fn suggest(
-        &mut self,
-        asked: usize,
-        observations: &[Observation],
-        pending: &[Vec<f64>],
-        count: usize,
-    ) -> Vec<Suggestion> {
+    /// Proposes `count` points: initial-design points while `asked` is below the design's size,
+    /// then the acquisition's maximiser (a random point instead when nothing is modelled yet,
+    /// or for the first point after the stagnation guard fired). Pending points, and the
+    /// earlier points of this batch, enter the model as fantasies at the mixture mean ("kriging
+    /// believer"); no model-based or random point comes closer than the study's separation to
+    /// them or to an observed point.
+    pub fn suggest(&mut self, context: &AskContext<'_>, count: usize) -> Vec<Suggestion> {
+        let AskContext {
+            asked,
+            observations,
+            pending,
+            mut jump,
+        } = *context;
         let mut chosen: Vec<Vec<f64>> = pending.to_vec();
         let mut out = Vec::with_capacity(count);
         for index in asked..asked + count {
@@ -274,10 +304,10 @@ impl Engine {
                     x: x.clone(),
                     origin: Origin::InitialDesign { index },
                 }
-            } else if observations.is_empty() {
-                let mut rng = seeded_rng(&[self.settings.seed, STREAM_RANDOM, index as u64]);
+            } else if observations.is_empty() || jump {
+                jump = false;
                 Suggestion {
-                    x: (0..self.dims).map(|_| rng.random::<f64>()).collect(),
+                    x: self.random_point(index, observations, &chosen),
                     origin: Origin::Random,
                 }
             } else {
@@ -290,6 +320,40 @@ impl Engine {
             out.push(suggestion);
         }
         out
+    }
+
+    /// The points a suggestion must keep its separation from: `chosen` (pending and earlier in
+    /// the batch) and, unless the study allows replicates, the observed points.
+    fn kept_off<'a>(
+        &self,
+        observations: &'a [Observation],
+        chosen: &'a [Vec<f64>],
+    ) -> Vec<&'a [f64]> {
+        let observed = observations
+            .iter()
+            .filter(|_| self.separation.keeps_off_observed())
+            .map(|o| o.x.as_slice());
+        chosen.iter().map(Vec::as_slice).chain(observed).collect()
+    }
+
+    /// A uniform random point, redrawn (up to [`RANDOM_DRAWS`] times) while it falls inside the
+    /// separation of an observed or chosen point.
+    fn random_point(
+        &self,
+        index: usize,
+        observations: &[Observation],
+        chosen: &[Vec<f64>],
+    ) -> Vec<f64> {
+        let kept_off = self.kept_off(observations, chosen);
+        let mut rng = seeded_rng(&[self.settings.seed, STREAM_RANDOM, index as u64]);
+        let mut x: Vec<f64> = Vec::new();
+        for _ in 0..RANDOM_DRAWS {
+            x = (0..self.dims).map(|_| rng.random::<f64>()).collect();
+            if !kept_off.iter().any(|p| self.separation.too_close(p, &x)) {
+                break;
+            }
+        }
+        x
     }
 
     /// Both incumbents for these observations (none when there are none).
@@ -333,28 +397,37 @@ impl Engine {
             .collect()
     }
 
-    /// The maximiser of the strategy's acquisition, given fantasies at `pending`.
+    /// The maximiser of the strategy's acquisition, given fantasies at `chosen`, outside the
+    /// separation of `chosen` and of the observed points. When the separation leaves no
+    /// candidate of the global stage (a box saturated with trials), the candidate farthest from
+    /// all of them.
     fn maximise_acquisition(
         &mut self,
         index: usize,
         observations: &[Observation],
-        pending: &[Vec<f64>],
+        chosen: &[Vec<f64>],
     ) -> Vec<f64> {
         let dims = self.dims;
         let strategy = self.settings.strategy;
         let seed = self.settings.seed;
         let sigma = self.sigma.clone();
+        let separation = self.separation.clone();
         let maximiser = self.maximiser;
+        let kept_off: Vec<Vec<f64>> = self
+            .kept_off(observations, chosen)
+            .into_iter()
+            .map(<[f64]>::to_vec)
+            .collect();
         let fitted = self.fit(observations);
         let target = fitted.improvement_target;
         let fantasised;
-        let mixture = if pending.is_empty() {
+        let mixture = if chosen.is_empty() {
             &fitted.mixture
         } else {
-            fantasised = fitted.with_fantasies(pending);
+            fantasised = fitted.with_fantasies(chosen);
             &fantasised
         };
-        let excluded = |x: &[f64]| pending.iter().any(|p| distance(p, x) < MIN_SEPARATION);
+        let excluded = |x: &[f64]| kept_off.iter().any(|p| separation.too_close(p, x));
         let mut acquisition = |batch: &[Vec<f64>]| -> Vec<f64> {
             let pts = to_matrix(batch, dims);
             let mut values = match strategy {
@@ -387,17 +460,19 @@ impl Engine {
             Strategy::Bo => None,
         }
         .unwrap_or_else(|| GlobalStage::new(dims));
-        stage.exclude(excluded);
         let top_up = budget.saturating_sub(stage.len());
-        let mut more = latin_hypercube(top_up, dims, &mut rng);
-        more.extend(
-            [&fitted.incumbents.observed, &fitted.incumbents.unscented]
-                .into_iter()
-                .flatten()
-                .map(|inc| inc.x.clone()),
-        );
+        let more = latin_hypercube(top_up, dims, &mut rng);
         stage.extend(more, &mut acquisition);
-        refine(&mut acquisition, stage, dims, &maximiser).0
+        let incumbents: Vec<Vec<f64>> = [&fitted.incumbents.observed, &fitted.incumbents.unscented]
+            .into_iter()
+            .flatten()
+            .map(|inc| inc.x.clone())
+            .collect();
+        stage.extend(incumbents, &mut acquisition);
+        match refine(&mut acquisition, &stage, dims, &maximiser, &excluded) {
+            Some((x, _)) => x,
+            None => stage.farthest_from(&kept_off, |a, b| separation.scaled_distance(a, b)),
+        }
     }
 
     /// The model for `observations`, refitted only when they changed.

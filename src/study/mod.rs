@@ -3,8 +3,10 @@
 pub mod bench;
 pub mod engine;
 pub mod outcome;
+pub mod separation;
 pub mod settings;
 pub mod space;
+pub mod stagnation;
 
 pub use engine::{Engine, Incumbent, Incumbents, Observation, Prediction, Suggestion};
 pub use outcome::{CollisionPenalty, Outcome};

@@ -2,31 +2,90 @@
 
 use serde::{Deserialize, Serialize};
 
+/// How large a collision's penalty is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum PenaltyScale {
+    /// The penalty follows the qualities the study has seen: a collision enters as
+    /// `q_min - (q_max - q_min) (1 - exp(-lambda n_j))` (see [`QualityRange::scale`]), so that
+    /// the penalty and the qualities stay on one scale whatever units the qualities come in.
+    #[default]
+    Qualities,
+    /// The paper's eq. 7 as written: `-(1 - exp(-lambda n_j))`, whatever the qualities' scale.
+    Absolute,
+}
+
 /// The collision penalty of the paper (eq. 7): a collision with `n_j` colliding links and palm
-/// enters the model as `-(1 - exp(-lambda n_j))`. With the penalty off a collision enters as 0,
-/// the paper's "no CP" variant, which cannot tell a collision from a grasp that never touched.
+/// enters the model as `-(1 - exp(-lambda n_j))`, or, scaled by the qualities seen (the default,
+/// ours), as `q_min - (q_max - q_min) (1 - exp(-lambda n_j))`. With the penalty off a collision
+/// enters as 0, the paper's "no CP" variant, which cannot tell a collision from a grasp that
+/// never touched.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct CollisionPenalty {
     pub enabled: bool,
     pub lambda: f64,
+    pub scale: PenaltyScale,
 }
+
+/// The paper's lambda.
+pub const DEFAULT_LAMBDA: f64 = 0.1;
 
 impl Default for CollisionPenalty {
     fn default() -> Self {
         Self {
             enabled: true,
-            lambda: 0.1,
+            lambda: DEFAULT_LAMBDA,
+            scale: PenaltyScale::default(),
+        }
+    }
+}
+
+/// The lowest and highest quality a study has observed, which scale the collision penalty.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct QualityRange {
+    range: Option<(f64, f64)>,
+}
+
+impl QualityRange {
+    /// The range of `qualities` (none when there are none).
+    pub fn of(qualities: impl IntoIterator<Item = f64>) -> Self {
+        let mut range = Self::default();
+        qualities.into_iter().for_each(|q| range.include(q));
+        range
+    }
+
+    /// Adds one quality.
+    pub fn include(&mut self, q: f64) {
+        self.range = Some(match self.range {
+            None => (q, q),
+            Some((lo, hi)) => (lo.min(q), hi.max(q)),
+        });
+    }
+
+    /// The anchor and size of a scaled penalty: (q_min, q_max - q_min). Until the qualities
+    /// spread, the paper's absolute form: anchor 0, size the largest |q| seen, or 1.
+    pub fn scale(&self) -> (f64, f64) {
+        match self.range {
+            Some((lo, hi)) if hi > lo => (lo, hi - lo),
+            Some((q, _)) if q != 0.0 => (0.0, q.abs()),
+            _ => (0.0, 1.0),
         }
     }
 }
 
 impl CollisionPenalty {
-    /// The model target of a collision with `contacts` colliding links.
-    pub fn target(&self, contacts: u32) -> f64 {
-        if self.enabled {
-            -(1.0 - (-self.lambda * f64::from(contacts)).exp())
-        } else {
-            0.0
+    /// The model target of a collision with `contacts` colliding links, given the qualities seen.
+    pub fn target(&self, contacts: u32, qualities: &QualityRange) -> f64 {
+        if !self.enabled {
+            return 0.0;
+        }
+        let shape = 1.0 - (-self.lambda * f64::from(contacts)).exp();
+        match self.scale {
+            PenaltyScale::Absolute => -shape,
+            PenaltyScale::Qualities => {
+                let (anchor, size) = qualities.scale();
+                anchor - size * shape
+            }
         }
     }
 }
@@ -46,12 +105,21 @@ pub enum Outcome {
 }
 
 impl Outcome {
-    /// The value this outcome contributes to the surrogate model, if any.
-    pub fn target(&self, penalty: &CollisionPenalty) -> Option<f64> {
+    /// The value this outcome contributes to the surrogate model, if any, given the range of
+    /// the qualities the study has seen.
+    pub fn target(&self, penalty: &CollisionPenalty, qualities: &QualityRange) -> Option<f64> {
         match self {
             Outcome::Quality { value } => Some(*value),
-            Outcome::Collision { contacts } => Some(penalty.target(*contacts)),
+            Outcome::Collision { contacts } => Some(penalty.target(*contacts, qualities)),
             Outcome::Failed { .. } | Outcome::Abandoned => None,
+        }
+    }
+
+    /// The measured quality, for quality outcomes.
+    pub fn quality(&self) -> Option<f64> {
+        match self {
+            Outcome::Quality { value } => Some(*value),
+            _ => None,
         }
     }
 }
@@ -61,29 +129,57 @@ mod tests {
     use super::*;
 
     #[test]
-    fn collision_penalty_follows_the_paper() {
-        let on = CollisionPenalty::default();
-        assert_eq!(on.target(0), 0.0);
-        assert!((on.target(5) + (1.0 - (-0.5f64).exp())).abs() < 1e-15);
-        assert!(on.target(20) < on.target(3));
+    fn the_absolute_penalty_follows_the_paper() {
+        let on = CollisionPenalty {
+            scale: PenaltyScale::Absolute,
+            ..CollisionPenalty::default()
+        };
+        let seen = QualityRange::of([0.0, 0.03]);
+        assert_eq!(on.target(0, &seen), 0.0);
+        assert!((on.target(5, &seen) + (1.0 - (-0.5f64).exp())).abs() < 1e-15);
+        assert!(on.target(20, &seen) < on.target(3, &seen));
         let off = CollisionPenalty {
             enabled: false,
             ..on
         };
-        assert_eq!(off.target(7), 0.0);
+        assert_eq!(off.target(7, &seen), 0.0);
+    }
+
+    #[test]
+    fn the_scaled_penalty_follows_the_qualities() {
+        let p = CollisionPenalty::default();
+        let shape = |n: f64| 1.0 - (-0.1 * n).exp();
+        // Grasp qualities in [0, 0.03]: a collision sits below 0 by a share of 0.03.
+        let seen = QualityRange::of([0.01, 0.0, 0.03]);
+        assert!((p.target(5, &seen) + 0.03 * shape(5.0)).abs() < 1e-15);
+        // The same qualities in other units (x 1000, shifted by 7) give the same standardised
+        // picture: the penalty moves and scales with them.
+        let other = QualityRange::of([17.0, 7.0, 37.0]);
+        assert!((p.target(5, &other) - (7.0 - 30.0 * shape(5.0))).abs() < 1e-12);
+        assert!(p.target(9, &seen) < p.target(2, &seen));
+        // Before the qualities spread: the paper's anchor, sized by the one quality, else 1.
+        assert!((p.target(5, &QualityRange::of([0.2])) + 0.2 * shape(5.0)).abs() < 1e-15);
+        assert!((p.target(5, &QualityRange::default()) + shape(5.0)).abs() < 1e-15);
+        let mut grown = QualityRange::default();
+        [0.01, 0.0, 0.03].into_iter().for_each(|q| grown.include(q));
+        assert_eq!(grown, seen);
     }
 
     #[test]
     fn failures_are_not_modelled() {
         let p = CollisionPenalty::default();
-        assert_eq!(Outcome::Quality { value: 0.25 }.target(&p), Some(0.25));
+        let seen = QualityRange::default();
+        assert_eq!(
+            Outcome::Quality { value: 0.25 }.target(&p, &seen),
+            Some(0.25)
+        );
         assert_eq!(
             Outcome::Failed {
                 reason: "arm fault".into()
             }
-            .target(&p),
+            .target(&p, &seen),
             None
         );
-        assert_eq!(Outcome::Abandoned.target(&p), None);
+        assert_eq!(Outcome::Abandoned.target(&p, &seen), None);
     }
 }

@@ -10,6 +10,8 @@
 
 pub mod plot;
 pub mod report;
+pub mod robust;
+pub mod shares;
 
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -145,6 +147,8 @@ pub struct Args {
     /// The quality optimised and evaluated: volume (the paper's Sec. 4, default) or epsilon.
     #[arg(long, value_enum, default_value = "volume")]
     pub measure: Measure,
+    #[command(flatten)]
+    pub engine: optimize::EngineOptions,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -166,6 +170,7 @@ impl Args {
             objects: None,
             hyperparameters: HyperArg::Mcmc,
             measure: Measure::Volume,
+            engine: optimize::EngineOptions::default(),
             quiet: false,
         }
     }
@@ -358,14 +363,62 @@ pub fn run(args: &Args) -> Result<Outcome> {
             failures.join("\n")
         );
     }
+    let robust = robust_maxima(args)?;
     let wall_seconds = start.elapsed().as_secs_f64();
-    let report = report::write(&args.out, trials, args.measure)?;
+    let report = report::write(&args.out, trials, args.measure, robust)?;
     Ok(Outcome {
         ran: todo.len(),
         skipped: done.len(),
         wall_seconds,
         report,
     })
+}
+
+/// The robust maxima of the objects and dimensions the experiment covers, read from
+/// `OUT/robust.json` when computed before with the same measure and effort, else computed
+/// (about half a minute to two minutes per object in 3-D) and saved there.
+fn robust_maxima(args: &Args) -> Result<Vec<robust::RobustMaximum>> {
+    let effort = if args.quick {
+        robust::Effort::QUICK
+    } else {
+        robust::Effort::FULL
+    };
+    let path = args.out.join("robust.json");
+    let mut known: Vec<robust::RobustMaximum> = std::fs::read_to_string(&path)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or_default();
+    let mut wanted: Vec<(ObjectKind, u8)> = Vec::new();
+    for c in args.configurations()? {
+        for &o in args.objects.as_deref().unwrap_or(&ObjectKind::ALL) {
+            if !wanted.contains(&(o, c.dims)) {
+                wanted.push((o, c.dims));
+            }
+        }
+    }
+    let mut out = Vec::new();
+    for (object, dims) in wanted {
+        let same = |r: &robust::RobustMaximum| {
+            r.object == object && r.dims == dims && r.measure == args.measure && r.effort == effort
+        };
+        let r = match known.iter().find(|r| same(r)) {
+            Some(r) => r.clone(),
+            None => {
+                if !args.quiet {
+                    eprintln!("robust maximum of the {object} in {dims}-D ...");
+                }
+                let r = robust::robust_maximum(object, args.measure, dims, effort);
+                known.retain(|k| !same(k));
+                known.push(r.clone());
+                std::fs::write(&path, serde_json::to_string_pretty(&known)?)
+                    .with_context(|| format!("writing {}", path.display()))?;
+                r
+            }
+        };
+        out.push(r);
+    }
+    out.sort_by_key(|r| (r.object, r.dims));
+    Ok(out)
 }
 
 /// One run: a `grasp-sim optimize` against `server`, its CSV in `dir`.
@@ -381,6 +434,7 @@ fn run_one(args: &Args, spec: &RunSpec, server: &str, dir: &Path, bar: &Progress
         seed: u64::from(spec.run),
         hyperparameters: args.hyperparameters,
         measure: args.measure,
+        engine: args.engine.clone(),
         out: Some(spec.csv(dir)),
         quiet: true,
         ..optimize::Args::new(server)

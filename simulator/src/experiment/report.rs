@@ -12,10 +12,13 @@ use plotters::style::RGBColor;
 use serde::Serialize;
 
 use super::plot::{Band, Panel, figure};
+use super::robust::RobustMaximum;
+use super::shares::TrialShares;
 use super::{CONFIGURATIONS, Configuration, RunSpec, runs_dir};
 use crate::optimize::simulator;
 use crate::trial::Offset;
 use crate::{Measure, ObjectKind};
+use ubo::wire::TrialOrigin;
 
 /// Table 1 of the paper: (MC mean, MC std) at n = 160 per configuration (in
 /// [`CONFIGURATIONS`]' order) and object (glass, bottle, mug).
@@ -37,6 +40,8 @@ pub struct RunTrace {
     pub collisions: usize,
     /// The final incumbent's offset and the value the optimiser gave it.
     pub incumbent: Option<(Offset, f64)>,
+    /// How the trials after the initial design were spent.
+    pub shares: TrialShares,
 }
 
 /// Mean over runs with the half-width of its 95 % confidence interval (Student's t).
@@ -58,6 +63,10 @@ pub struct Cell {
     pub paper_mc_std: f64,
     /// Share of all trials of these runs that were collisions.
     pub collision_share: f64,
+    /// The model-based trials of these runs: on the boundary, repeats, random jumps.
+    pub shares: TrialShares,
+    /// The MC mean as a share of the object's robust maximum (same dimensions), when known.
+    pub share_of_robust_maximum: Option<f64>,
 }
 
 /// What the report found.
@@ -66,6 +75,8 @@ pub struct Report {
     pub trials_per_run: u32,
     pub measure: Measure,
     pub cells: Vec<Cell>,
+    /// The best safe grasp of each object (see [`super::robust`]).
+    pub robust_maxima: Vec<RobustMaximum>,
 }
 
 /// Two-sided 95 % quantile of Student's t with `df` degrees of freedom (table for df <= 30,
@@ -125,6 +136,10 @@ pub fn read_trace(path: &Path, spec: RunSpec) -> Result<RunTrace> {
             .with_context(|| format!("{}: no column {name}", path.display()))
     };
     let (outcome, mean, std) = (col("outcome")?, col("mc_mean")?, col("mc_std")?);
+    let (origin, point) = (col("origin")?, [col("dx")?, col("dy")?, col("dz")?]);
+    let sim = simulator(spec.object, Measure::default());
+    let dims = usize::from(spec.configuration.dims);
+    let mut trials = Vec::new();
     let inc = [
         col("incumbent_dx")?,
         col("incumbent_dy")?,
@@ -137,6 +152,7 @@ pub fn read_trace(path: &Path, spec: RunSpec) -> Result<RunTrace> {
         mc_std: Vec::new(),
         collisions: 0,
         incumbent: None,
+        shares: TrialShares::default(),
     };
     for line in lines {
         let f: Vec<&str> = line.split(',').collect();
@@ -146,12 +162,18 @@ pub fn read_trace(path: &Path, spec: RunSpec) -> Result<RunTrace> {
         trace.mc_mean.push(parse_opt(f[mean]));
         trace.mc_std.push(parse_opt(f[std]));
         trace.collisions += usize::from(f[outcome] == "collision");
+        let [dx, dy, dz] = point.map(|k| parse_opt(f[k]));
+        let unit = sim.unit_from_offset(Offset::new(dx, dy, dz), dims);
+        let origin = TrialOrigin::parse(f[origin])
+            .with_context(|| format!("{}: origin {:?}", path.display(), f[origin]))?;
+        trials.push((unit, origin));
         let v: Vec<f64> = inc.iter().map(|&c| parse_opt(f[c])).collect();
         trace.incumbent = v
             .iter()
             .all(|x| x.is_finite())
             .then(|| (Offset::new(v[0], v[1], v[2]), v[3]));
     }
+    trace.shares = TrialShares::of(&trials);
     Ok(trace)
 }
 
@@ -185,8 +207,15 @@ fn group<'a>(traces: &'a [RunTrace], c: &Configuration, object: ObjectKind) -> V
         .collect()
 }
 
-/// Builds the report over every complete run in `out` and writes its files there.
-pub fn write(out: &Path, trials: u32, measure: Measure) -> Result<Report> {
+/// Builds the report over every complete run in `out` and writes its files there; each
+/// configuration's final MC mean is also given as a share of the object's robust maximum in
+/// `robust_maxima` (of the configuration's dimensions), where there is one.
+pub fn write(
+    out: &Path,
+    trials: u32,
+    measure: Measure,
+    robust_maxima: Vec<RobustMaximum>,
+) -> Result<Report> {
     let traces = read_runs(out, trials)?;
     if traces.is_empty() {
         bail!(
@@ -202,10 +231,18 @@ pub fn write(out: &Path, trials: u32, measure: Measure) -> Result<Report> {
                 continue;
             }
             let last = |v: &Vec<f64>| v.last().copied().unwrap_or(f64::NAN);
+            let mc_mean = estimate(runs.iter().map(|t| last(&t.mc_mean)));
+            let robust = robust_maxima
+                .iter()
+                .find(|r| r.object == object && r.dims == c.dims);
             cells.push(Cell {
                 configuration: c.key,
                 object,
-                mc_mean: estimate(runs.iter().map(|t| last(&t.mc_mean))),
+                share_of_robust_maximum: robust.map(|r| mc_mean.mean / r.expected_quality),
+                shares: runs
+                    .iter()
+                    .fold(TrialShares::default(), |a, t| a.plus(t.shares)),
+                mc_mean,
                 mc_std: estimate(runs.iter().map(|t| last(&t.mc_std))),
                 paper_mc_mean: PAPER_TABLE[ci][oi].0,
                 paper_mc_std: PAPER_TABLE[ci][oi].1,
@@ -218,6 +255,7 @@ pub fn write(out: &Path, trials: u32, measure: Measure) -> Result<Report> {
         trials_per_run: trials,
         measure,
         cells,
+        robust_maxima,
     };
     std::fs::write(out.join("table.md"), table_markdown(&report))?;
     std::fs::write(
@@ -293,6 +331,87 @@ pub fn table_markdown(report: &Report) -> String {
             }
         }
         let _ = writeln!(s, " {} |", shares.join(" / "));
+    }
+    s.push_str(&spending_markdown(report));
+    s
+}
+
+fn percent(x: f64) -> String {
+    format!("{:.1} %", 100.0 * x)
+}
+
+/// How each configuration spent its model-based trials, and how close its final grasps came
+/// to the best safe grasp; then the robust maxima and how they were found.
+fn spending_markdown(report: &Report) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "\nThe model-based trials (after the initial design) of all runs: on the box boundary, \
+         exact repeats of an earlier trial of the run, near repeats (within {} of one, unit \
+         cube), the stagnation guard's random jumps; and the final MC mean as a share of the \
+         object's robust maximum (below).\n",
+        super::shares::NEAR
+    );
+    let _ = writeln!(
+        s,
+        "| | object | model-based trials | boundary | exact repeats | near repeats | random jumps | MC mean / robust maximum |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
+    for c in &CONFIGURATIONS {
+        for cell in report.cells.iter().filter(|x| x.configuration == c.key) {
+            let t = &cell.shares;
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {} | {} | {} | {} |",
+                c.label,
+                cell.object,
+                t.model_based,
+                percent(t.share(t.boundary)),
+                percent(t.share(t.exact_repeats)),
+                percent(t.share(t.near_repeats)),
+                percent(t.share(t.random_jumps)),
+                cell.share_of_robust_maximum.map_or("-".to_owned(), percent)
+            );
+        }
+    }
+    if report.robust_maxima.is_empty() {
+        return s;
+    }
+    let e = report.robust_maxima[0].effort;
+    let _ = writeln!(
+        s,
+        "\nRobust maxima, max_x E[q(x + eps)] with eps ~ N(0, 0.03^2 I) in the unit cube \
+         (collisions count 0): a {g}^d grid over the search box (faces included), its {k} best \
+         points by nominal quality re-evaluated by {m} Monte Carlo samples each (seeded by the \
+         point); the best mean is the robust maximum. A maximum over many noisy means is biased \
+         upwards: the {f} best were evaluated again on {m10} fresh samples (refined). The \
+         grid's nominal best shows what ignoring the noise gives.\n",
+        g = e.grid,
+        k = e.shortlist,
+        m = e.samples,
+        f = e.finalists,
+        m10 = 10 * e.samples,
+    );
+    let _ = writeln!(
+        s,
+        "| object | dims | robust maximum | at (mm) | refined | grid's nominal best | its MC mean |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|");
+    for r in &report.robust_maxima {
+        let o = r.offset;
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.4} | {:.1}, {:.1}, {:.1} | {:.4} | {:.4} | {:.4} |",
+            r.object,
+            r.dims,
+            r.expected_quality,
+            o.dx,
+            o.dy,
+            o.dz,
+            r.refined,
+            r.nominal_best,
+            r.nominal_best_expected
+        );
     }
     s
 }
