@@ -3,11 +3,17 @@
 //! Layers, each depending only on the ones above it:
 //! - [`math`]: Gaussian processes, kernels, hyperparameter sampling, acquisition functions and
 //!   their maximiser. Pure and synchronous.
-//! - `study`: search spaces, trials, outcomes and the rules that turn them into model data.
-//! - `storage` and [`http`]: SQLite persistence and the REST API.
+//! - [`study`]: the study rules: search spaces, trials, outcomes, the budget, settings, and the
+//!   engine that turns a study's data into suggestions.
+//! - [`storage`]: SQLite persistence (sqlx).
+//! - [`app`]: the application service (ask, tell, engines, observation logs) over storage.
+//! - [`http`]: the REST API, on the public [`wire`] types; [`bench`]: the benchmarks.
 
+pub mod app;
+pub mod bench;
+pub mod cli;
 pub mod http;
 pub mod math;
 pub mod storage;
 pub mod study;
-pub mod wire;
+pub use ubo_wire as wire;

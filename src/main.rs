@@ -3,8 +3,8 @@ use std::path::PathBuf;
 use clap::{Parser, Subcommand};
 use tracing_subscriber::EnvFilter;
 
+use ubo::cli::DurabilityArg;
 use ubo::http::ServerConfig;
-use ubo::storage::Durability;
 
 #[derive(Parser)]
 #[command(
@@ -38,8 +38,8 @@ enum Command {
         db: PathBuf,
         /// `process`: a told result survives the server being killed (SQLite synchronous=NORMAL);
         /// `power`: it also survives a power loss (synchronous=FULL, an fsync per commit).
-        #[arg(long, env = "UBO_DURABILITY", value_enum, default_value_t = Durability::Process)]
-        durability: Durability,
+        #[arg(long, env = "UBO_DURABILITY", value_enum, default_value_t = DurabilityArg::Process)]
+        durability: DurabilityArg,
     },
     /// Benchmarks.
     Bench {
@@ -52,10 +52,10 @@ enum Command {
 enum Bench {
     /// HTTP load benchmark on loopback: tell throughput and the latency an ask adds to the
     /// engine.
-    Http(ubo::http::bench::HttpBenchArgs),
+    Http(ubo::bench::http::HttpBenchArgs),
     /// Engine benchmark: the time of one full suggestion (hyperparameter update plus
     /// acquisition maximisation) for d = 3 at growing observation counts.
-    Engine(ubo::study::bench::EngineBenchArgs),
+    Engine(ubo::bench::engine::EngineBenchArgs),
 }
 
 fn init_logging(format: LogFormat) {
@@ -100,18 +100,21 @@ async fn main() -> anyhow::Result<()> {
         } => {
             let listener = tokio::net::TcpListener::bind(&addr).await?;
             tracing::info!(addr = %listener.local_addr()?, db = %db.display(), ?durability, "listening");
-            let config = ServerConfig { db, durability };
+            let config = ServerConfig {
+                db,
+                durability: durability.into(),
+            };
             ubo::http::serve(listener, config, shutdown_signal()).await?;
         }
         Command::Bench { bench } => match bench {
-            Bench::Http(args) => ubo::http::bench::run(args).await?,
+            Bench::Http(args) => ubo::bench::http::run(args).await?,
             Bench::Engine(args) => {
                 let report = tokio::task::spawn_blocking(move || {
-                    let report = ubo::study::bench::run(&args);
+                    let report = ubo::bench::engine::run(&args);
                     (report, args.json)
                 })
                 .await?;
-                ubo::study::bench::print(&report.0);
+                ubo::bench::engine::print(&report.0);
                 if let Some(path) = report.1 {
                     std::fs::write(path, serde_json::to_string_pretty(&report.0)?)?;
                 }

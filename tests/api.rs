@@ -262,13 +262,12 @@ async fn imports_listing_budget_and_delete() {
     assert_eq!(studies.total, 2);
     assert_eq!(studies.items[0].id, second.id);
 
-    let deleted = server
-        .client
-        .delete(server.url(&format!("/v1/studies/{}", study.id)))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(deleted.status().as_u16(), 204);
+    server.client.delete_study(study.id).await.unwrap();
+    let again = server.client.delete_study(study.id).await.unwrap_err();
+    assert_eq!(
+        (again.status(), again.kind()),
+        (Some(404), Some("study-not-found"))
+    );
     problem(server.get(&format!("/v1/studies/{}", study.id)).await, 404).await;
     let gone = server
         .post(&format!("/v1/studies/{}/ask", study.id), &json!({}))

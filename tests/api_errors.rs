@@ -270,7 +270,7 @@ async fn bad_requests_get_problem_bodies_and_change_nothing() {
 /// Sends a case's request and checks its problem body.
 async fn check(server: &TestServer, case: &Case) -> Result<(), String> {
     let method = reqwest::Method::from_bytes(case.method.as_bytes()).unwrap();
-    let mut request = server.client.request(method, server.url(&case.path));
+    let mut request = server.client.http().request(method, server.url(&case.path));
     if let Some(content_type) = case.content_type {
         request = request.header("content-type", content_type);
     }

@@ -1,50 +1,66 @@
-//! 16 concurrent clients asking and telling on one study: no duplicate point, no lost tell.
+//! 16 concurrent clients asking and telling on one study: no point handed out twice or closer
+//! to another than the separation rule allows, no lost tell.
 
 mod common;
 
-use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
+use std::time::Duration;
 
-use common::{TestServer, ok};
+use common::{TestServer, ok, scaled_distance};
 use serde_json::json;
 use ubo::wire::{Page, Trial, TrialOrigin, TrialState};
 
 const CLIENTS: usize = 16;
-const TRIALS_PER_CLIENT: usize = 10;
+const TRIALS_PER_CLIENT: usize = 6;
 
 fn objective(x: &[f64]) -> f64 {
     -((x[0] - 0.3).powi(2) + (x[1] - 0.6).powi(2))
 }
 
+/// 16 robots on one UBO study with the default model (MCMC), each holding its trial a while:
+/// every point a client receives keeps the separation rule from every point other clients hold,
+/// and at the end no two trials of the study are closer than the rule (a pair was either
+/// pending at once, or one was observed before the other was asked); every tell arrived.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn sixteen_clients_get_distinct_points_and_lose_no_tell() {
+async fn sixteen_clients_get_separated_points_and_lose_no_tell() {
     let server = Arc::new(TestServer::start().await);
     let study = server
         .create_study(json!({
-            "name": "concurrent",
+            "name": "sixteen robots",
             "parameters": [{"name": "a", "low": 0, "high": 1}, {"name": "b", "low": 0, "high": 1}],
-            // The last 60 trials come from the model, with the other clients' pending points in it.
-            "initial_design": 100,
-            "hyperparameters": {"mode": "fixed", "length_scales": [0.2, 0.2], "signal_variance": 1.0},
+            "initial_design": 10,
             "seed": 5
         }))
         .await;
-    // The points the clients hold: added when an ask returns, removed when the tell returns, so
-    // a point in here is certainly pending on the server.
-    let held: Arc<Mutex<HashMap<Vec<u64>, i64>>> = Arc::default();
+    // The points the robots hold: added when an ask returns, removed before the tell is sent,
+    // so a point in here is certainly pending on the server.
+    type Held = Vec<(i64, Vec<f64>)>;
+    let held: Arc<Mutex<Held>> = Arc::default();
     let clients: Vec<_> = (0..CLIENTS)
         .map(|c| {
             let (server, held) = (server.clone(), held.clone());
             tokio::spawn(async move {
                 let client_id = format!("client-{c}");
-                for _ in 0..TRIALS_PER_CLIENT {
+                for k in 0..TRIALS_PER_CLIENT {
                     let asked = server.ask(study.id, json!({"client_id": client_id})).await;
                     assert!(!asked.resumed, "{client_id} held no unfinished trial");
-                    let trial = &asked.trials[0];
-                    let key: Vec<u64> = trial.unit.iter().map(|v| v.to_bits()).collect();
-                    if let Some(other) = held.lock().unwrap().insert(key.clone(), trial.id) {
-                        panic!("trial {} got the point of pending trial {other}", trial.id);
+                    let trial = asked.trials[0].clone();
+                    {
+                        let mut held = held.lock().unwrap();
+                        for (other, x) in held.iter() {
+                            let d = scaled_distance(&trial.unit, x);
+                            assert!(
+                                d >= 1.0,
+                                "trial {} within {d:.3} separations of pending trial {other}",
+                                trial.id
+                            );
+                        }
+                        held.push((trial.id, trial.unit.clone()));
                     }
+                    // The robot grasps for a while.
+                    let grasp = 20 + 15 * ((c + k) % 5) as u64;
+                    tokio::time::sleep(Duration::from_millis(grasp)).await;
+                    held.lock().unwrap().retain(|(id, _)| *id != trial.id);
                     let value = objective(&trial.unit);
                     server
                         .tell(
@@ -53,7 +69,6 @@ async fn sixteen_clients_get_distinct_points_and_lose_no_tell() {
                             json!({"kind": "quality", "value": value}),
                         )
                         .await;
-                    held.lock().unwrap().remove(&key);
                 }
             })
         })
@@ -94,14 +109,14 @@ async fn sixteen_clients_get_distinct_points_and_lose_no_tell() {
             .count();
         assert_eq!(own, TRIALS_PER_CLIENT);
     }
-    // Initial design points in order, then model-based points.
+    // Initial design points in order, then model-based points (random ones while the first
+    // clients still hold the whole design and nothing is modelled), all kept apart.
     let design: Vec<u32> = trials.items.iter().filter_map(|t| t.design_index).collect();
-    assert_eq!(design, (0..100).collect::<Vec<u32>>());
-    assert!(
-        trials.items[100..]
-            .iter()
-            .all(|t| t.origin == TrialOrigin::Acquisition)
-    );
+    assert_eq!(design, (0..10).collect::<Vec<u32>>());
+    let later = &trials.items[10..];
+    assert!(later.iter().all(|t| t.origin != TrialOrigin::InitialDesign));
+    assert!(later.iter().filter(|t| t.origin == TrialOrigin::Acquisition).count() > 60);
+    common::assert_separated(&trials.items[..], 10);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

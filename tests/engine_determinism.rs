@@ -5,20 +5,6 @@ use ubo::study::engine::AskContext;
 use ubo::study::engine::ChainState;
 use ubo::study::{Engine, EngineSettings, Observation, Strategy};
 
-/// What the engine is told: `asked` earlier points, the observations, the pending points.
-fn ask<'a>(
-    asked: usize,
-    observations: &'a [Observation],
-    pending: &'a [Vec<f64>],
-) -> AskContext<'a> {
-    AskContext {
-        asked,
-        observations,
-        pending,
-        jump: false,
-    }
-}
-
 fn observations(n: usize) -> Vec<Observation> {
     (0..n)
         .map(|i| {
@@ -43,7 +29,9 @@ fn same_seed_settings_and_observations_give_the_same_bits() {
         // Grow the data one observation at a time, as a study does.
         let mut last = Vec::new();
         for n in 6..=12 {
-            last = engine.suggest(&ask(n, &data[..n], &[]), 2);
+            last = engine
+                .suggest(&AskContext::new(n, &data[..n], &[]), 2)
+                .unwrap();
         }
         (last, engine.chain_state().cloned())
     };
@@ -53,7 +41,8 @@ fn same_seed_settings_and_observations_give_the_same_bits() {
     assert_eq!(chain_a, chain_b);
     let other = Engine::new(2, settings(10))
         .unwrap()
-        .suggest(&ask(12, &data, &[]), 1);
+        .suggest(&AskContext::new(12, &data, &[]), 1)
+        .unwrap();
     assert_ne!(other[0].x, a[0].x, "another seed gives another suggestion");
 }
 
@@ -61,19 +50,29 @@ fn same_seed_settings_and_observations_give_the_same_bits() {
 fn a_restored_chain_continues_exactly() {
     let data = observations(14);
     let mut original = Engine::new(2, settings(3)).unwrap();
-    original.suggest(&ask(10, &data[..10], &[]), 1);
+    original
+        .suggest(&AskContext::new(10, &data[..10], &[]), 1)
+        .unwrap();
     let saved: ChainState = original.chain_state().cloned().unwrap();
     let json = serde_json::to_string(&saved).unwrap();
 
     let restored_chain: ChainState = serde_json::from_str(&json).unwrap();
     let mut restored = Engine::restore(2, settings(3), Some(restored_chain)).unwrap();
     assert_eq!(
-        original.suggest(&ask(10, &data[..10], &[]), 1),
-        restored.suggest(&ask(10, &data[..10], &[]), 1)
+        original
+            .suggest(&AskContext::new(10, &data[..10], &[]), 1)
+            .unwrap(),
+        restored
+            .suggest(&AskContext::new(10, &data[..10], &[]), 1)
+            .unwrap()
     );
     assert_eq!(
-        original.suggest(&ask(14, &data, &[]), 1),
-        restored.suggest(&ask(14, &data, &[]), 1)
+        original
+            .suggest(&AskContext::new(14, &data, &[]), 1)
+            .unwrap(),
+        restored
+            .suggest(&AskContext::new(14, &data, &[]), 1)
+            .unwrap()
     );
 }
 
@@ -81,9 +80,11 @@ fn a_restored_chain_continues_exactly() {
 fn batches_and_pending_points_are_distinct() {
     let data = observations(10);
     let mut engine = Engine::new(2, settings(5)).unwrap();
-    let first = engine.suggest(&ask(10, &data, &[]), 4);
+    let first = engine.suggest(&AskContext::new(10, &data, &[]), 4).unwrap();
     let mut all: Vec<Vec<f64>> = first.iter().map(|s| s.x.clone()).collect();
-    let second = engine.suggest(&ask(14, &data, &all), 4);
+    let second = engine
+        .suggest(&AskContext::new(14, &data, &all), 4)
+        .unwrap();
     all.extend(second.iter().map(|s| s.x.clone()));
     for i in 0..all.len() {
         for j in 0..i {
@@ -102,7 +103,7 @@ fn the_initial_design_comes_first_then_the_model() {
     use ubo::study::engine::Origin;
     let mut engine = Engine::new(2, settings(1)).unwrap();
     let design = engine.initial_design().to_vec();
-    let s = engine.suggest(&ask(0, &[], &[]), 5);
+    let s = engine.suggest(&AskContext::new(0, &[], &[]), 5).unwrap();
     for (i, sug) in s.iter().take(4).enumerate() {
         assert_eq!(sug.origin, Origin::InitialDesign { index: i });
         assert_eq!(sug.x, design[i]);
@@ -110,7 +111,7 @@ fn the_initial_design_comes_first_then_the_model() {
     assert_eq!(s[4].origin, Origin::Random);
     let data = observations(4);
     assert_eq!(
-        engine.suggest(&ask(4, &data, &[]), 1)[0].origin,
+        engine.suggest(&AskContext::new(4, &data, &[]), 1).unwrap()[0].origin,
         Origin::Acquisition
     );
 }
@@ -130,17 +131,22 @@ fn map_and_fixed_hyperparameters_suggest_from_the_model() {
         let mut s = settings(4);
         s.hyperparameters = mode.clone();
         let mut engine = Engine::new(2, s.clone()).unwrap();
-        let first = engine.suggest(&ask(10, &data, &[]), 1).remove(0);
+        let first = engine
+            .suggest(&AskContext::new(10, &data, &[]), 1)
+            .unwrap()
+            .remove(0);
         assert_eq!(first.origin, Origin::Acquisition);
         assert!(first.x.iter().all(|c| (0.0..=1.0).contains(c)));
-        assert_eq!(
-            engine.chain_state().map(|c| c.particles.len()).unwrap_or(1),
-            1,
-            "{mode:?}"
-        );
+        // MAP keeps one particle to continue from; fixed hyperparameters keep nothing.
+        let kept = engine.chain_state().map(|c| c.particles.len());
+        match mode {
+            Hyperparameters::Map => assert_eq!(kept, Some(1)),
+            _ => assert_eq!(kept, None, "{mode:?}"),
+        }
         let again = Engine::new(2, s)
             .unwrap()
-            .suggest(&ask(10, &data, &[]), 1)
+            .suggest(&AskContext::new(10, &data, &[]), 1)
+            .unwrap()
             .remove(0);
         assert_eq!(first, again, "{mode:?} is deterministic");
     }

@@ -5,20 +5,6 @@
 use ubo::study::engine::AskContext;
 use ubo::study::{Engine, EngineSettings, Observation, Strategy};
 
-/// What the engine is told: `asked` earlier points, the observations, the pending points.
-fn ask<'a>(
-    asked: usize,
-    observations: &'a [Observation],
-    pending: &'a [Vec<f64>],
-) -> AskContext<'a> {
-    AskContext {
-        asked,
-        observations,
-        pending,
-        jump: false,
-    }
-}
-
 const NARROW: [(f64, f64); 14] = [
     (0.8, 3.0),
     (0.85, 4.0),
@@ -66,13 +52,14 @@ fn run(strategy: Strategy, seed: u64) -> f64 {
     let mut observations = Vec::new();
     for asked in 0..50 {
         let x = engine
-            .suggest(&ask(asked, &observations, &[]), 1)
+            .suggest(&AskContext::new(asked, &observations, &[]), 1)
+            .unwrap()
             .remove(0)
             .x;
         let y = rkhs(x[0]);
         observations.push(Observation { x, y });
     }
-    let incumbents = engine.incumbents(&observations);
+    let incumbents = engine.incumbents(&observations).unwrap();
     let incumbent = match strategy {
         Strategy::Ubo => incumbents.unscented,
         Strategy::Bo => incumbents.observed,

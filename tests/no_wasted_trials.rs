@@ -4,22 +4,9 @@
 
 mod common;
 
-use std::sync::{Arc, Mutex};
-use std::time::Duration;
-
-use common::{TestServer, ok};
+use common::{TestServer, assert_separated, ok, scaled_distance};
 use serde_json::{Value, json};
 use ubo::wire::{Page, Trial, TrialOrigin};
-
-/// The separation rule with the default min_separation (0.5) and input noise 0.03: scaled
-/// distance below 1 means one point.
-fn scaled_distance(a: &[f64], b: &[f64]) -> f64 {
-    a.iter()
-        .zip(b)
-        .map(|(p, q)| ((p - q) / (0.5 * 0.03)).powi(2))
-        .sum::<f64>()
-        .sqrt()
-}
 
 async fn all_trials(server: &TestServer, study: i64) -> Vec<Trial> {
     let page: Page<Trial> = ok(
@@ -70,17 +57,7 @@ async fn no_suggestion_repeats_or_nearly_repeats_an_observed_point() {
         s
     };
     let trials = run_study(&server, study(None), f).await;
-    for (i, t) in trials.iter().enumerate() {
-        for earlier in &trials[..i] {
-            let d = scaled_distance(&t.unit, &earlier.unit);
-            assert!(
-                d >= 1.0,
-                "trial {} within {d:.3} separations of trial {}",
-                t.id,
-                earlier.id
-            );
-        }
-    }
+    assert_separated(&trials, 0);
     // The same study allowed to replicate (min_separation 0) comes much closer to earlier points:
     // the rule, not the objective, keeps them apart.
     let replicated = run_study(&server, study(Some(0.0)), f).await;
@@ -189,80 +166,6 @@ async fn the_stagnation_guard_jumps_after_the_stated_number_of_flat_results() {
     .await;
     assert!(varied.iter().all(|t| t.origin != TrialOrigin::Random));
     server.stop().await;
-}
-
-/// 16 clients on one UBO study (the default MCMC model), each holding its trial a while: no two
-/// trials of the study, pending at once or one observed before the other was asked, are closer
-/// than the separation rule; so none repeats an observed point and no two robots get the same
-/// grasp.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn sixteen_concurrent_clients_get_points_the_separation_rule_keeps_apart() {
-    const CLIENTS: usize = 16;
-    const TRIALS_PER_CLIENT: usize = 5;
-    let server = Arc::new(TestServer::start().await);
-    let study = server
-        .create_study(json!({
-            "name": "sixteen robots",
-            "parameters": [{"name": "a", "low": 0, "high": 1}, {"name": "b", "low": 0, "high": 1}],
-            "initial_design": 10,
-            "seed": 12
-        }))
-        .await;
-    // The trials the robots hold: (id, unit point).
-    type Held = Vec<(i64, Vec<f64>)>;
-    let held: Arc<Mutex<Held>> = Arc::default();
-    let tasks: Vec<_> = (0..CLIENTS)
-        .map(|c| {
-            let (server, held) = (server.clone(), held.clone());
-            tokio::spawn(async move {
-                for k in 0..TRIALS_PER_CLIENT {
-                    let asked = server
-                        .ask(study.id, json!({"client_id": format!("robot-{c}")}))
-                        .await;
-                    let trial = asked.trials[0].clone();
-                    {
-                        let mut held = held.lock().unwrap();
-                        for (other, x) in held.iter() {
-                            let d = scaled_distance(&trial.unit, x);
-                            assert!(
-                                d >= 1.0,
-                                "trial {} within {d:.3} separations of pending trial {other}",
-                                trial.id
-                            );
-                        }
-                        held.push((trial.id, trial.unit.clone()));
-                    }
-                    // The robot grasps for a while.
-                    tokio::time::sleep(Duration::from_millis(20 + 15 * ((c + k) % 5) as u64)).await;
-                    held.lock().unwrap().retain(|(id, _)| *id != trial.id);
-                    let value = (3.0 * trial.unit[0]).sin() * (2.0 * trial.unit[1]).cos();
-                    server
-                        .tell(
-                            study.id,
-                            trial.id,
-                            json!({"kind": "quality", "value": value}),
-                        )
-                        .await;
-                }
-            })
-        })
-        .collect();
-    for t in tasks {
-        t.await.unwrap();
-    }
-    let trials = all_trials(&server, study.id).await;
-    assert_eq!(trials.len(), CLIENTS * TRIALS_PER_CLIENT);
-    for (i, t) in trials.iter().enumerate().skip(10) {
-        for earlier in &trials[..i] {
-            let d = scaled_distance(&t.unit, &earlier.unit);
-            assert!(
-                d >= 1.0,
-                "trial {} within {d:.3} separations of trial {}",
-                t.id,
-                earlier.id
-            );
-        }
-    }
 }
 
 /// A box saturated with trials (1-D, every separation taken) still answers every ask: the

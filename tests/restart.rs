@@ -3,104 +3,26 @@
 
 mod common;
 
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 
-use common::ok;
+use common::Binary;
 use serde_json::{Value, json};
 use ubo::wire::{AskResponse, Id, Page, Study, Trial, TrialState};
 
-/// The real binary serving `db` on a free loopback port.
-struct Binary {
-    child: Child,
-    base: String,
-    client: reqwest::Client,
-}
-
-impl Binary {
-    async fn start(db: &std::path::Path) -> Self {
-        let port = std::net::TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
-        let child = Command::new(env!("CARGO_BIN_EXE_ubo"))
-            .args(["serve", "--addr", &format!("127.0.0.1:{port}")])
-            .arg("--db")
-            .arg(db)
-            .env("RUST_LOG", "warn")
-            .stdout(Stdio::null())
-            .spawn()
-            .expect("start ubo");
-        let binary = Self {
-            child,
-            base: format!("http://127.0.0.1:{port}"),
-            client: reqwest::Client::new(),
-        };
-        for _ in 0..400 {
-            if let Ok(r) = binary.client.get(binary.url("/healthz")).send().await
-                && r.status().is_success()
-            {
-                return binary;
-            }
-            tokio::time::sleep(std::time::Duration::from_millis(25)).await;
-        }
-        panic!("ubo did not come up on port {port}");
+/// Asks and tells `n` trials of a study, returning their points.
+async fn run(server: &Binary, study: Id, n: usize) -> Vec<Vec<f64>> {
+    let mut points = Vec::new();
+    for _ in 0..n {
+        let asked: AskResponse = server
+            .post(&format!("/v1/studies/{study}/ask"), json!({}))
+            .await;
+        let trial = &asked.trials[0];
+        let path = format!("/v1/studies/{study}/trials/{}/tell", trial.id);
+        let outcome = json!({"outcome": {"kind": "quality", "value": objective(&trial.unit)}});
+        let _: Trial = server.post(&path, outcome).await;
+        points.push(trial.unit.clone());
     }
-
-    fn url(&self, path: &str) -> String {
-        format!("{}{path}", self.base)
-    }
-
-    async fn post<T: serde::de::DeserializeOwned>(
-        &self,
-        path: &str,
-        body: Value,
-        status: u16,
-    ) -> T {
-        ok(
-            self.client
-                .post(self.url(path))
-                .json(&body)
-                .send()
-                .await
-                .unwrap(),
-            status,
-        )
-        .await
-    }
-
-    async fn get<T: serde::de::DeserializeOwned>(&self, path: &str) -> T {
-        ok(self.client.get(self.url(path)).send().await.unwrap(), 200).await
-    }
-
-    /// Asks and tells `n` trials of a study, returning their points.
-    async fn run(&self, study: Id, n: usize) -> Vec<Vec<f64>> {
-        let mut points = Vec::new();
-        for _ in 0..n {
-            let asked: AskResponse = self
-                .post(&format!("/v1/studies/{study}/ask"), json!({}), 200)
-                .await;
-            let trial = &asked.trials[0];
-            let path = format!("/v1/studies/{study}/trials/{}/tell", trial.id);
-            let outcome = json!({"outcome": {"kind": "quality", "value": objective(&trial.unit)}});
-            let _: Trial = self.post(&path, outcome, 200).await;
-            points.push(trial.unit.clone());
-        }
-        points
-    }
-
-    /// SIGKILL: no shutdown, no checkpoint.
-    fn kill(mut self) {
-        self.child.kill().expect("SIGKILL");
-        self.child.wait().unwrap();
-    }
-}
-
-impl Drop for Binary {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
+    points
 }
 
 fn objective(x: &[f64]) -> f64 {
@@ -123,20 +45,15 @@ async fn a_killed_server_loses_nothing_and_continues_the_study() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("ubo.db");
 
-    let first = Binary::start(&db).await;
-    let reference: Study = first
-        .post("/v1/studies", study_body("uninterrupted"), 201)
-        .await;
-    let interrupted: Study = first
-        .post("/v1/studies", study_body("interrupted"), 201)
-        .await;
+    let first = Binary::start(&db, &[]).await;
+    let reference: Study = first.post("/v1/studies", study_body("uninterrupted")).await;
+    let interrupted: Study = first.post("/v1/studies", study_body("interrupted")).await;
     // The reference study makes the same calls without a restart in between.
-    let mut expected = first.run(reference.id, 6).await;
+    let mut expected = run(&first, reference.id, 6).await;
     let reference_held: AskResponse = first
         .post(
             &format!("/v1/studies/{}/ask", reference.id),
             json!({"client_id": "arm"}),
-            200,
         )
         .await;
     let path = format!(
@@ -144,23 +61,22 @@ async fn a_killed_server_loses_nothing_and_continues_the_study() {
         reference.id, reference_held.trials[0].id
     );
     let _: Trial = first
-        .post(&path, json!({"outcome": {"kind": "abandoned"}}), 200)
+        .post(&path, json!({"outcome": {"kind": "abandoned"}}))
         .await;
     expected.push(reference_held.trials[0].unit.clone());
-    expected.extend(first.run(reference.id, 3).await);
+    expected.extend(run(&first, reference.id, 3).await);
 
-    let mut points = first.run(interrupted.id, 6).await;
+    let mut points = run(&first, interrupted.id, 6).await;
     // One more trial asked and left pending when the server dies.
     let held: AskResponse = first
         .post(
             &format!("/v1/studies/{}/ask", interrupted.id),
             json!({"client_id": "arm"}),
-            200,
         )
         .await;
     first.kill();
 
-    let second = Binary::start(&db).await;
+    let second = Binary::start(&db, &[]).await;
     let study: Study = second.get(&format!("/v1/studies/{}", interrupted.id)).await;
     assert_eq!(
         (
@@ -182,7 +98,6 @@ async fn a_killed_server_loses_nothing_and_continues_the_study() {
         .post(
             &format!("/v1/studies/{}/ask", interrupted.id),
             json!({"client_id": "arm"}),
-            200,
         )
         .await;
     assert!(resumed.resumed);
@@ -192,12 +107,12 @@ async fn a_killed_server_loses_nothing_and_continues_the_study() {
         interrupted.id, held.trials[0].id
     );
     let abandoned: Trial = second
-        .post(&path, json!({"outcome": {"kind": "abandoned"}}), 200)
+        .post(&path, json!({"outcome": {"kind": "abandoned"}}))
         .await;
     assert_eq!(abandoned.state, TrialState::Abandoned);
 
     points.push(held.trials[0].unit.clone());
-    points.extend(second.run(interrupted.id, 3).await);
+    points.extend(run(&second, interrupted.id, 3).await);
     let study: Study = second.get(&format!("/v1/studies/{}", interrupted.id)).await;
     assert_eq!((study.progress.completed, study.progress.asked), (9, 10));
     // After the restart the study goes on bit for bit as the one that never stopped: the engine
@@ -210,16 +125,16 @@ async fn a_killed_server_loses_nothing_and_continues_the_study() {
 async fn sigterm_shuts_the_server_down_cleanly() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("ubo.db");
-    let mut server = Binary::start(&db).await;
-    let created: Study = server.post("/v1/studies", study_body("term"), 201).await;
+    let mut server = Binary::start(&db, &[]).await;
+    let created: Study = server.post("/v1/studies", study_body("term")).await;
     let status = Command::new("kill")
-        .args(["-TERM", &server.child.id().to_string()])
+        .args(["-TERM", &server.pid().to_string()])
         .status()
         .unwrap();
     assert!(status.success());
     let mut exit = None;
     for _ in 0..200 {
-        if let Some(code) = server.child.try_wait().unwrap() {
+        if let Some(code) = server.try_wait().unwrap() {
             exit = Some(code);
             break;
         }
@@ -229,7 +144,7 @@ async fn sigterm_shuts_the_server_down_cleanly() {
     assert!(exit.success(), "{exit:?}");
     // The write-ahead log was checkpointed and the data is all in the database file.
     assert!(!dir.path().join("ubo.db-wal").exists());
-    let again = Binary::start(&db).await;
+    let again = Binary::start(&db, &[]).await;
     let study: Study = again.get(&format!("/v1/studies/{}", created.id)).await;
     assert_eq!(study.name, "term");
     again.kill();

@@ -17,9 +17,10 @@ use plotters::style::RGBColor;
 
 use crate::experiment::plot::{Band, Panel, figure};
 use crate::experiment::shares::TrialShares;
-use crate::local_server::LocalServer;
-use crate::optimize::{self, EngineOptions, McEstimate, OnOff, StrategyArg, Summary};
+use crate::optimize::{self, EngineOptions, McEstimate, OnOff, Summary};
+use crate::server::Server;
 use crate::{Measure, ObjectKind, Simulator};
+use ubo_client::wire::Strategy;
 
 /// The options of `grasp-sim demo`.
 #[derive(clap::Args, Clone, Debug)]
@@ -39,6 +40,9 @@ pub struct Args {
     /// Model-based trials after the 20 initial ones.
     #[arg(long, default_value_t = 140)]
     pub iterations: u32,
+    /// Base URL of a running ubo server; without it, one is started in-process.
+    #[arg(long)]
+    pub server: Option<String>,
     #[command(flatten)]
     pub engine: EngineOptions,
 }
@@ -59,9 +63,9 @@ pub struct Demo {
 }
 
 /// The two runs: (label, strategy, CSV name).
-const RUNS: [(&str, StrategyArg, &str); 2] = [
-    ("3D UBO CP", StrategyArg::Ubo, "ubo.csv"),
-    ("3D BO CP", StrategyArg::Bo, "bo.csv"),
+const RUNS: [(&str, Strategy, &str); 2] = [
+    ("3D UBO CP", Strategy::Ubo, "ubo.csv"),
+    ("3D BO CP", Strategy::Bo, "bo.csv"),
 ];
 
 /// Runs the demo.
@@ -70,8 +74,7 @@ pub fn run(args: &Args) -> Result<Demo> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let db = tempfile::tempdir().context("a directory for the demo's database")?;
-    let server = LocalServer::start(&db.path().join("ubo.db"))?;
-    eprintln!("ubo server on {} (in-process)", server.base());
+    let server = Server::at_or_local(args.server.as_deref(), &db.path().join("ubo.db"))?;
     let sim = optimize::simulator(args.object, args.measure);
     let mut runs = Vec::new();
     for (label, strategy, csv) in RUNS {
@@ -205,12 +208,12 @@ pub fn table(demo: &Demo, sim: &Simulator) -> String {
 }
 
 /// The origin of trial `id` of a run, as the API names it.
-fn origin_of(run: &DemoRun, id: i64) -> &'static str {
+fn origin_of(run: &DemoRun, id: i64) -> String {
     run.summary
         .rows
         .iter()
         .find(|r| r.trial_id == id)
-        .map_or("?", |r| r.origin.as_str())
+        .map_or("?".to_owned(), |r| optimize::wire_name(&r.origin))
 }
 
 /// Two panels: each run's incumbent MC mean (band: ± the MC std) per iteration; each trial's

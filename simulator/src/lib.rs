@@ -22,6 +22,7 @@ pub mod client;
 pub mod demo;
 pub mod experiment;
 pub mod hand;
+#[cfg(feature = "local-server")]
 pub mod local_server;
 pub mod objects;
 pub mod optimize;
@@ -29,6 +30,7 @@ pub mod quality;
 pub mod render;
 pub mod rng;
 pub mod scene;
+pub mod server;
 pub mod trial;
 
 pub use objects::{Bounds, GraspObject, ObjectKind};

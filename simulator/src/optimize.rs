@@ -15,7 +15,7 @@
 //! several processes, on one machine or many, can share a study; the server keeps their
 //! pending points distinct.
 //!
-//! Only the server's public client types ([`ubo::wire`]) are used.
+//! Only the API's client crate (`ubo-client` and its wire types) is used.
 
 use std::collections::HashMap;
 use std::io::Write;
@@ -25,13 +25,12 @@ use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde::Serialize;
-use ubo::wire::{
-    AskRequest, AskResponse, Best, CollisionPenalty, Hyperparameters, Incumbent, Outcome,
-    ParameterSpec, PenaltyScale, SigmaPointBounds, Strategy, Study, StudyCreate, TellRequest,
-    Trial, TrialOrigin,
+use ubo_client::wire::{
+    AskRequest, CollisionPenalty, Hyperparameters, Incumbent, Outcome, ParameterSpec, PenaltyScale,
+    SigmaPointBounds, Strategy, Study, StudyCreate, TrialOrigin,
 };
 
-use crate::client::{ApiError, Client};
+use crate::client::Client;
 use crate::rng::{SplitMix64, mix};
 use crate::{Measure, ObjectKind, Offset, SimConfig, Simulator};
 
@@ -43,15 +42,6 @@ pub const MC_SIGMA: f64 = 0.03;
 /// Stream tags of the run seed.
 const TAG_TRIAL: u64 = 0x7431;
 const TAG_MC: u64 = 0x4d43;
-
-/// Acquisition and incumbent.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum StrategyArg {
-    /// Unscented expected improvement, unscented incumbent.
-    Ubo,
-    /// Plain expected improvement, best observed incumbent.
-    Bo,
-}
 
 /// A switch given as `on` or `off`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -69,9 +59,17 @@ pub enum HyperArg {
     Map,
 }
 
-/// A wire enum from its JSON name (e.g. `absolute`), for command-line options.
-fn wire_enum<T: serde::de::DeserializeOwned>(s: &str) -> Result<T, String> {
+/// A wire enum from its JSON name (e.g. `absolute`), for command-line options and CSV columns.
+pub fn wire_enum<T: serde::de::DeserializeOwned>(s: &str) -> Result<T, String> {
     serde_json::from_value(serde_json::Value::String(s.to_owned())).map_err(|e| e.to_string())
+}
+
+/// A wire enum's JSON name (e.g. `initial_design`).
+pub fn wire_name<T: Serialize>(value: &T) -> String {
+    match serde_json::to_value(value) {
+        Ok(serde_json::Value::String(s)) => s,
+        other => format!("{other:?}"),
+    }
 }
 
 /// The study settings that differ between the paper's set-up and the server's defaults; unset,
@@ -109,7 +107,7 @@ impl EngineOptions {
             false => (None, None),
         };
         let collision_penalty = create.collision_penalty.map(|p| CollisionPenalty {
-            scale: self.penalty_scale.or(scale).unwrap_or(p.scale),
+            scale: self.penalty_scale.or(scale).or(p.scale),
             ..p
         });
         StudyCreate {
@@ -133,8 +131,8 @@ pub struct Args {
     #[arg(long, default_value = "mug")]
     pub object: ObjectKind,
     /// ubo (unscented EI and incumbent) or bo (EI, best observed).
-    #[arg(long, value_enum, default_value = "ubo")]
-    pub strategy: StrategyArg,
+    #[arg(long, default_value = "ubo", value_parser = wire_enum::<Strategy>)]
+    pub strategy: Strategy,
     /// 2 (dx, dy at the object's 2-D plane) or 3 (dx, dy, dz).
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u8).range(2..=3))]
     pub dims: u8,
@@ -177,7 +175,7 @@ impl Args {
         Self {
             server: server.into(),
             object: ObjectKind::Mug,
-            strategy: StrategyArg::Ubo,
+            strategy: Strategy::Ubo,
             dims: 3,
             penalty: OnOff::On,
             init: 20,
@@ -189,13 +187,6 @@ impl Args {
             engine: EngineOptions::default(),
             out: None,
             quiet: false,
-        }
-    }
-
-    fn strategy(&self) -> Strategy {
-        match self.strategy {
-            StrategyArg::Ubo => Strategy::Ubo,
-            StrategyArg::Bo => Strategy::Bo,
         }
     }
 
@@ -224,8 +215,8 @@ impl Args {
 
     fn strategy_name(&self) -> &'static str {
         match self.strategy {
-            StrategyArg::Ubo => "ubo",
-            StrategyArg::Bo => "bo",
+            Strategy::Ubo => "ubo",
+            Strategy::Bo => "bo",
         }
     }
 }
@@ -347,7 +338,7 @@ pub fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
             "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.iteration,
             r.trial_id,
-            r.origin.as_str(),
+            wire_name(&r.origin),
             r.offset.dx,
             r.offset.dy,
             r.offset.dz,
@@ -409,11 +400,11 @@ fn create_study(client: &Client, args: &Args, sim: &Simulator) -> Result<Study> 
         metadata["dz"] = serde_json::json!(sim.z_2d());
     }
     let create = StudyCreate {
-        strategy: args.strategy(),
+        strategy: Some(args.strategy),
         initial_design: Some(args.init),
         budget: Some(args.init + args.iterations),
         collision_penalty: Some(CollisionPenalty {
-            enabled: args.penalty == OnOff::On,
+            enabled: Some(args.penalty == OnOff::On),
             ..CollisionPenalty::default()
         }),
         hyperparameters: match args.hyperparameters {
@@ -425,7 +416,7 @@ fn create_study(client: &Client, args: &Args, sim: &Simulator) -> Result<Study> 
         ..StudyCreate::new(format!("grasp-sim {}", args.run_name()), parameters)
     };
     let create = args.engine.apply(create);
-    client.post("/v1/studies", &create)
+    Ok(client.block(client.api().create_study(&create))?)
 }
 
 /// A simulator of `object` reporting `measure`.
@@ -470,7 +461,7 @@ pub fn run_with_progress(args: &Args, bar: &ProgressBar) -> Result<Summary> {
     let client = Client::new(&args.server)?;
     let (study, sim) = match args.study {
         Some(id) => {
-            let study: Study = client.get(&format!("/v1/studies/{id}"))?;
+            let study = client.block(client.api().study(id))?;
             let sim = study_simulator(&study, args)?;
             (study, sim)
         }
@@ -500,24 +491,15 @@ pub fn run_with_progress(args: &Args, bar: &ProgressBar) -> Result<Summary> {
     let mut incumbent: Option<Incumbent> = None;
     let mut estimates: HashMap<i64, McEstimate> = HashMap::new();
     for iteration in 1..=limit as u32 {
-        let ask = client.post::<_, AskResponse>(
-            &format!("/v1/studies/{sid}/ask"),
-            &AskRequest {
-                count: 1,
-                client_id: Some(client_id.clone()),
-            },
-        );
-        let ask = match ask {
+        let request = AskRequest {
+            count: 1,
+            client_id: Some(client_id.clone()),
+        };
+        let ask = match client.block(client.api().ask(sid, &request)) {
             Ok(a) => a,
             // Another client took the rest of a shared study's budget.
-            Err(e)
-                if args.study.is_some()
-                    && e.downcast_ref::<ApiError>()
-                        .is_some_and(|a| a.kind() == Some("budget-exhausted")) =>
-            {
-                break;
-            }
-            Err(e) => return Err(e),
+            Err(e) if args.study.is_some() && e.kind() == Some("budget-exhausted") => break,
+            Err(e) => return Err(e.into()),
         };
         let Some(trial) = ask.trials.into_iter().next() else {
             bail!("ask on study {sid} handed out no trial at iteration {iteration}");
@@ -534,11 +516,8 @@ pub fn run_with_progress(args: &Args, bar: &ProgressBar) -> Result<Summary> {
         } else {
             (Outcome::Quality { value: o.quality }, "quality")
         };
-        let told: Trial = client.post(
-            &format!("/v1/studies/{sid}/trials/{}/tell", trial.id),
-            &TellRequest { outcome },
-        )?;
-        let best: Best = client.get(&format!("/v1/studies/{sid}/best"))?;
+        let told = client.block(client.api().tell(sid, trial.id, outcome))?;
+        let best = client.block(client.api().best(sid))?;
         let now = match strategy {
             Strategy::Ubo => best.unscented,
             Strategy::Bo => best.observed,

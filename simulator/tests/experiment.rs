@@ -1,3 +1,4 @@
+#![cfg(feature = "local-server")]
 //! The whole chain: `grasp-sim experiment --quick` (every configuration and object, 3 runs of
 //! 20 + 40 trials) against an in-process server over HTTP, split into two shards, then resumed.
 

@@ -1,13 +1,14 @@
+#![cfg(feature = "local-server")]
 //! `grasp-sim optimize` against a real ubo server started in-process on a loopback port.
 
 use std::collections::BTreeSet;
 use std::process::Command;
 
 use grasp_sim::ObjectKind;
-use grasp_sim::client::{ApiError, Client};
+use grasp_sim::client::Client;
 use grasp_sim::local_server::LocalServer;
-use grasp_sim::optimize::{self, Args, CSV_HEADER, HyperArg, OnOff, StrategyArg};
-use ubo::wire::{CollisionPenalty, Page, ParameterSpec, Strategy, Study, StudyCreate, Trial};
+use grasp_sim::optimize::{self, Args, CSV_HEADER, HyperArg, OnOff};
+use ubo_client::wire::{CollisionPenalty, ParameterSpec, Strategy, StudyCreate, TrialQuery};
 
 /// A server with a fresh database; the directory lives as long as the server.
 fn server() -> (LocalServer, tempfile::TempDir) {
@@ -33,7 +34,7 @@ fn optimize_glass_2d_ubo_tells_every_trial() {
     let out = dir.path().join("run.csv");
     let args = Args {
         object: ObjectKind::Glass,
-        strategy: StrategyArg::Ubo,
+        strategy: Strategy::Ubo,
         dims: 2,
         penalty: OnOff::On,
         init: 5,
@@ -47,9 +48,9 @@ fn optimize_glass_2d_ubo_tells_every_trial() {
     let summary = optimize::run(&args).expect("the run");
 
     // every trial asked was told
-    let progress = Client::new(server.base())
-        .unwrap()
-        .progress(summary.study_id)
+    let client = Client::new(server.base()).unwrap();
+    let progress = client
+        .block(client.api().progress(summary.study_id))
         .unwrap();
     assert_eq!(progress.completed, 10, "{progress:?}");
     assert_eq!(progress.pending, 0, "{progress:?}");
@@ -114,12 +115,9 @@ fn column(name: &str) -> usize {
 fn http_errors_carry_the_problem() {
     let (server, _db) = server();
     let client = Client::new(server.base()).unwrap();
-    let err = client
-        .get::<serde_json::Value>("/v1/studies/999/best")
-        .unwrap_err();
-    let api = err.downcast_ref::<ApiError>().expect("an API error");
-    assert_eq!(api.status, 404, "{api}");
-    assert!(api.problem.is_some(), "{api}");
+    let err = client.block(client.api().best(999)).unwrap_err();
+    assert_eq!(err.status(), Some(404), "{err}");
+    assert_eq!(err.kind(), Some("study-not-found"), "{err}");
     server.stop().unwrap();
 }
 
@@ -132,33 +130,30 @@ fn two_processes_share_one_study() {
     let sim = grasp_sim::Simulator::new(ObjectKind::Glass);
     let b = sim.bounds();
     let budget = 40;
-    let study: Study = client
-        .post(
-            "/v1/studies",
-            &StudyCreate {
-                strategy: Strategy::Ubo,
-                initial_design: Some(8),
-                budget: Some(budget),
-                collision_penalty: Some(CollisionPenalty::default()),
-                seed: Some(5),
-                metadata: Some(serde_json::json!({"object": "glass", "dims": 2})),
-                ..StudyCreate::new(
-                    "shared",
-                    vec![
-                        ParameterSpec {
-                            name: "dx".into(),
-                            low: b.x[0],
-                            high: b.x[1],
-                        },
-                        ParameterSpec {
-                            name: "dy".into(),
-                            low: b.y[0],
-                            high: b.y[1],
-                        },
-                    ],
-                )
-            },
-        )
+    let study = client
+        .block(client.api().create_study(&StudyCreate {
+            strategy: Some(Strategy::Ubo),
+            initial_design: Some(8),
+            budget: Some(budget),
+            collision_penalty: Some(CollisionPenalty::default()),
+            seed: Some(5),
+            metadata: Some(serde_json::json!({"object": "glass", "dims": 2})),
+            ..StudyCreate::new(
+                "shared",
+                vec![
+                    ParameterSpec {
+                        name: "dx".into(),
+                        low: b.x[0],
+                        high: b.x[1],
+                    },
+                    ParameterSpec {
+                        name: "dy".into(),
+                        low: b.y[0],
+                        high: b.y[1],
+                    },
+                ],
+            )
+        }))
         .unwrap();
 
     let dir = tempfile::tempdir().unwrap();
@@ -181,9 +176,11 @@ fn two_processes_share_one_study() {
         assert!(child.wait().unwrap().success());
     }
 
-    let page: Page<Trial> = client
-        .get(&format!("/v1/studies/{}/trials?limit=1000", study.id))
-        .unwrap();
+    let query = TrialQuery {
+        limit: Some(1000),
+        ..TrialQuery::default()
+    };
+    let page = client.block(client.api().trials(study.id, &query)).unwrap();
     assert_eq!(page.total, u64::from(budget));
     assert!(
         page.items

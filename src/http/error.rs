@@ -6,8 +6,10 @@ use axum::http::{HeaderValue, StatusCode, header};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 
+use crate::app::AppError;
 use crate::storage::StorageError;
-use crate::wire::{FieldError, Id, PROBLEM_CONTENT_TYPE, Problem};
+use crate::study::Id;
+use crate::wire::{FieldError, PROBLEM_CONTENT_TYPE, Problem};
 
 /// Why a request failed. Each variant is one problem type (`/problems/<slug>`).
 #[derive(Debug, thiserror::Error)]
@@ -111,6 +113,37 @@ impl ApiError {
                 ApiError::Invalid { errors, .. } => errors.clone(),
                 _ => Vec::new(),
             },
+        }
+    }
+}
+
+impl From<AppError> for ApiError {
+    fn from(e: AppError) -> Self {
+        let detail = e.to_string();
+        match e {
+            AppError::StudyNotFound(id) => ApiError::StudyNotFound(id),
+            AppError::TrialNotFound { study_id, trial_id } => {
+                ApiError::TrialNotFound { study_id, trial_id }
+            }
+            AppError::BudgetExhausted { .. } => ApiError::BudgetExhausted { detail },
+            AppError::OutcomeConflict { trial_id, stored } => ApiError::OutcomeConflict {
+                trial_id,
+                stored: serde_json::to_string(&crate::wire::Outcome::from(&stored))
+                    .unwrap_or_default(),
+            },
+            AppError::NoObservations(id) => ApiError::NoObservations(id),
+            AppError::Invalid(violations) => ApiError::Invalid {
+                detail,
+                errors: violations
+                    .into_iter()
+                    .map(|v| FieldError {
+                        pointer: v.pointer,
+                        detail: v.detail,
+                    })
+                    .collect(),
+            },
+            AppError::Storage(e) => ApiError::Storage(e),
+            AppError::Engine(e) => ApiError::Engine(e.to_string()),
         }
     }
 }

@@ -10,7 +10,7 @@ use axum::extract::{MatchedPath, Request, State};
 use axum::middleware::Next;
 use axum::response::Response;
 
-use crate::wire::TrialState;
+use crate::study::TrialState;
 
 use super::AppState;
 

@@ -1,22 +1,14 @@
-//! The REST API: router, shared state and the [`serve`] entry point.
-//!
-//! Handlers are thin: they parse (extractors in [`extract`], checks in `convert`), call storage
-//! or the engine service, and render wire types. Every error leaves as a problem body.
+//! HTTP: the router, the one [`AppState`], extractors and problem bodies, metrics, the OpenAPI
+//! document, and thin handlers (`handlers/`) that extract, call the [`StudyService`] and render
+//! wire types (`convert`).
 
-pub mod bench;
 mod convert;
-mod engines;
 pub mod error;
 mod extract;
+mod handlers;
 mod metrics;
-mod model;
-mod model_cache;
 pub mod openapi;
-mod ops;
 mod paging;
-mod service;
-mod studies;
-mod trials;
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -28,9 +20,10 @@ use tokio::net::TcpListener;
 use tower_http::limit::RequestBodyLimitLayer;
 use tower_http::trace::TraceLayer;
 
+use crate::app::StudyService;
 use crate::storage::{Db, Durability};
 
-pub use engines::EngineCache;
+use handlers::{model, ops, studies, trials};
 pub use metrics::Metrics;
 
 /// The largest request body accepted, in bytes.
@@ -39,16 +32,14 @@ pub const BODY_LIMIT: usize = 1 << 20;
 /// What every handler shares.
 #[derive(Clone)]
 pub struct AppState {
-    pub db: Db,
-    pub engines: Arc<EngineCache>,
+    pub service: Arc<StudyService>,
     pub metrics: Arc<Metrics>,
 }
 
 impl AppState {
     pub fn new(db: Db) -> Self {
         Self {
-            db,
-            engines: Arc::default(),
+            service: Arc::new(StudyService::new(db)),
             metrics: Arc::default(),
         }
     }

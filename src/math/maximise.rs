@@ -391,7 +391,7 @@ mod tests {
             })
             .collect();
         let best = y.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        (Mixture::new(particles), best)
+        (Mixture::new(particles).expect("two particles"), best)
     }
 
     fn grid(dims: usize, per_axis: usize) -> Vec<Vec<f64>> {

@@ -20,9 +20,9 @@ struct ParticlePredictions {
 }
 
 impl Mixture {
-    pub fn new(particles: Vec<GaussianProcess>) -> Self {
-        assert!(!particles.is_empty(), "a mixture needs a particle");
-        Self { particles }
+    /// The mixture of `particles`; none without a particle.
+    pub fn new(particles: Vec<GaussianProcess>) -> Option<Self> {
+        (!particles.is_empty()).then_some(Self { particles })
     }
 
     pub fn particles(&self) -> &[GaussianProcess] {

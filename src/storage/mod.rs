@@ -16,12 +16,11 @@ use std::time::Duration;
 use sqlx::SqlitePool;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 
-pub use studies::TrialCounts;
 pub use studies::{NewStudy, StudyRecord};
 pub use trials::{AskedTrial, TellResult, TrialRecord};
 
 /// How hard a commit works to survive crashes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Durability {
     /// `synchronous = NORMAL`: a commit survives the process being killed (SIGKILL, panic, OOM);
     /// the last commits before a power loss or kernel crash may roll back.
@@ -159,5 +158,53 @@ mod tests {
         assert_eq!(s.collision_penalty.scale, PenaltyScale::Absolute);
         assert_eq!((s.seed, s.initial_design), (7, 20));
         db.close().await;
+    }
+}
+
+#[cfg(test)]
+mod golden {
+    use crate::study::engine::ChainState;
+    use crate::study::{EngineSettings, Strategy};
+
+    /// The settings JSON the `studies.settings` column holds for today's defaults. A change to
+    /// the settings types that changes this text breaks every stored study: it needs a
+    /// migration (as 0002 is for the fields it added), not an edit of this string.
+    const SETTINGS: &str = r#"{"strategy":"ubo","input_noise":[0.03,0.03],"sigma_point_k":1.0,"sigma_points":"unclipped","initial_design":20,"observation_noise":0.0001,"collision_penalty":{"enabled":true,"lambda":0.1,"scale":"qualities"},"hyperparameters":{"mode":"mcmc","particles":10,"burn_in":100,"sweeps":1},"min_separation":0.5,"stagnation_jump":20,"seed":7}"#;
+
+    /// The `studies.chain` column: the observation count and the particles' log
+    /// hyperparameters, exact to the bit (serde_json's float_roundtrip).
+    const CHAIN: &str =
+        r#"{"observations":12,"particles":[[-1.2039728043259361,0.1,-0.30000000000000004]]}"#;
+
+    #[test]
+    fn stored_settings_json_is_pinned() {
+        let settings = EngineSettings::defaults(2, Strategy::Ubo, 7);
+        assert_eq!(super::to_json(&settings), SETTINGS);
+        let read: EngineSettings = super::from_json(SETTINGS, "settings").unwrap();
+        assert_eq!(read, settings);
+        let fixed = r#"{"strategy":"bo","input_noise":[0.05],"sigma_point_k":2.0,"sigma_points":"clipped","initial_design":5,"observation_noise":0.01,"collision_penalty":{"enabled":false,"lambda":0.3,"scale":"absolute"},"hyperparameters":{"mode":"fixed","length_scales":[0.2],"signal_variance":1.5},"min_separation":0.0,"stagnation_jump":0,"seed":18446744073709551615}"#;
+        let read: EngineSettings = super::from_json(fixed, "settings").unwrap();
+        assert_eq!(super::to_json(&read), fixed);
+        let map = r#"{"mode":"map"}"#;
+        assert_eq!(
+            super::to_json(&super::from_json::<crate::study::Hyperparameters>(map, "h").unwrap()),
+            map
+        );
+    }
+
+    #[test]
+    fn stored_chain_json_is_pinned() {
+        let chain = ChainState {
+            observations: 12,
+            particles: vec![vec![0.3f64.ln(), 0.1, 0.1 - 0.4]],
+        };
+        assert_eq!(super::to_json(&chain), CHAIN);
+        let read: ChainState = super::from_json(CHAIN, "chain").unwrap();
+        assert!(
+            read.particles[0]
+                .iter()
+                .zip(&chain.particles[0])
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+        );
     }
 }

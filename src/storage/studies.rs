@@ -1,8 +1,9 @@
 //! Studies: their definition, settings, chain state and trial counts.
 
+use crate::study::counts::TrialCounts;
 use crate::study::engine::ChainState;
+use crate::study::trial::{Id, TrialOrigin, TrialState};
 use crate::study::{EngineSettings, Parameter, Space};
-use crate::wire::Id;
 
 use super::{Db, Result, StorageError, from_json, to_json, unsigned};
 
@@ -14,25 +15,6 @@ pub struct NewStudy {
     pub settings: EngineSettings,
     pub budget: Option<u64>,
     pub metadata: serde_json::Value,
-}
-
-/// How many trials a study has, by state and origin.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct TrialCounts {
-    pub pending: u64,
-    pub completed: u64,
-    pub failed: u64,
-    pub abandoned: u64,
-    /// Trials created by ask.
-    pub asked: u64,
-    /// Trials created by ask and not abandoned: what the budget counts.
-    pub asked_not_abandoned: u64,
-}
-
-impl TrialCounts {
-    pub fn total(&self) -> u64 {
-        self.pending + self.completed + self.failed + self.abandoned
-    }
 }
 
 /// A stored study.
@@ -58,37 +40,6 @@ struct StudyRow {
     metadata: String,
     chain: Option<String>,
     created_at: String,
-}
-
-#[derive(sqlx::FromRow)]
-struct CountsRow {
-    pending: i64,
-    completed: i64,
-    failed: i64,
-    abandoned: i64,
-    asked: i64,
-    asked_not_abandoned: i64,
-}
-
-#[derive(sqlx::FromRow)]
-struct StudyWithCountsRow {
-    #[sqlx(flatten)]
-    study: StudyRow,
-    #[sqlx(flatten)]
-    counts: CountsRow,
-}
-
-/// The aggregates of [`CountsRow`] over trials `t`.
-macro_rules! count_columns {
-    () => {
-        "COUNT(CASE WHEN t.state = 'pending' THEN 1 END) AS pending,
-         COUNT(CASE WHEN t.state = 'completed' THEN 1 END) AS completed,
-         COUNT(CASE WHEN t.state = 'failed' THEN 1 END) AS failed,
-         COUNT(CASE WHEN t.state = 'abandoned' THEN 1 END) AS abandoned,
-         COUNT(CASE WHEN t.origin != 'imported' THEN 1 END) AS asked,
-         COUNT(CASE WHEN t.origin != 'imported' AND t.state != 'abandoned' THEN 1 END)
-             AS asked_not_abandoned"
-    };
 }
 
 /// The columns of [`StudyRow`] of studies `s`.
@@ -123,17 +74,14 @@ impl StudyRow {
     }
 }
 
-impl CountsRow {
-    fn into_counts(self) -> Result<TrialCounts> {
-        Ok(TrialCounts {
-            pending: unsigned(self.pending, "pending")?,
-            completed: unsigned(self.completed, "completed")?,
-            failed: unsigned(self.failed, "failed")?,
-            abandoned: unsigned(self.abandoned, "abandoned")?,
-            asked: unsigned(self.asked, "asked")?,
-            asked_not_abandoned: unsigned(self.asked_not_abandoned, "asked_not_abandoned")?,
-        })
-    }
+/// Adds a stored (state, origin, count) group to `counts`.
+fn add_count(counts: &mut TrialCounts, state: &str, origin: &str, n: i64) -> Result<()> {
+    let state = TrialState::parse(state)
+        .ok_or_else(|| StorageError::Corrupt(format!("trial state {state}")))?;
+    let origin = TrialOrigin::parse(origin)
+        .ok_or_else(|| StorageError::Corrupt(format!("trial origin {origin}")))?;
+    counts.add(state, origin, unsigned(n, "count")?);
+    Ok(())
 }
 
 impl Db {
@@ -171,15 +119,17 @@ impl Db {
 
     /// How many trials the study `id` has, by state and origin.
     pub async fn counts(&self, id: Id) -> Result<TrialCounts> {
-        sqlx::query_as::<_, CountsRow>(concat!(
-            "SELECT ",
-            count_columns!(),
-            " FROM trials t WHERE t.study_id = ?"
-        ))
+        let rows: Vec<(String, String, i64)> = sqlx::query_as(
+            "SELECT state, origin, COUNT(*) FROM trials WHERE study_id = ? GROUP BY state, origin",
+        )
         .bind(id)
-        .fetch_one(&self.read)
-        .await?
-        .into_counts()
+        .fetch_all(&self.read)
+        .await?;
+        let mut counts = TrialCounts::default();
+        for (state, origin, n) in rows {
+            add_count(&mut counts, &state, &origin, n)?;
+        }
+        Ok(counts)
     }
 
     /// One page of studies in creation order with their trial counts, and the number of all
@@ -189,25 +139,38 @@ impl Db {
         limit: u32,
         offset: u64,
     ) -> Result<(Vec<(StudyRecord, TrialCounts)>, u64)> {
-        let rows = sqlx::query_as::<_, StudyWithCountsRow>(concat!(
+        let rows = sqlx::query_as::<_, StudyRow>(concat!(
             "SELECT ",
             study_columns!(),
-            ", ",
-            count_columns!(),
-            " FROM studies s LEFT JOIN trials t ON t.study_id = s.id
-              GROUP BY s.id ORDER BY s.id LIMIT ? OFFSET ?"
+            " FROM studies s ORDER BY s.id LIMIT ? OFFSET ?"
         ))
         .bind(i64::from(limit))
         .bind(offset as i64)
         .fetch_all(&self.read)
         .await?;
+        let (first, last) = match (rows.first(), rows.last()) {
+            (Some(f), Some(l)) => (f.id, l.id),
+            _ => (0, -1),
+        };
+        let counted: Vec<(i64, String, String, i64)> = sqlx::query_as(
+            "SELECT study_id, state, origin, COUNT(*) FROM trials
+             WHERE study_id BETWEEN ? AND ? GROUP BY study_id, state, origin",
+        )
+        .bind(first)
+        .bind(last)
+        .fetch_all(&self.read)
+        .await?;
         let total: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM studies")
             .fetch_one(&self.read)
             .await?;
-        let studies = rows
-            .into_iter()
-            .map(|row| Ok((row.study.into_record()?, row.counts.into_counts()?)))
-            .collect::<Result<_>>()?;
+        let mut studies = Vec::with_capacity(rows.len());
+        for row in rows {
+            let mut counts = TrialCounts::default();
+            for (_, state, origin, n) in counted.iter().filter(|c| c.0 == row.id) {
+                add_count(&mut counts, state, origin, *n)?;
+            }
+            studies.push((row.into_record()?, counts));
+        }
         Ok((studies, unsigned(total, "count")?))
     }
 

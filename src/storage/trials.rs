@@ -3,7 +3,7 @@
 use crate::study::Outcome;
 use crate::study::engine::ChainState;
 use crate::study::outcome::QualityRange;
-use crate::wire::{Id, TrialOrigin, TrialState};
+use crate::study::trial::{Id, TrialOrigin, TrialState};
 
 use super::{Db, Result, StorageError, points, to_json, unsigned};
 
@@ -108,15 +108,6 @@ impl<'a> OutcomeColumns<'a> {
             },
             Outcome::Abandoned => none("abandoned"),
         }
-    }
-}
-
-/// The state a trial with this outcome is in.
-fn state_of(outcome: &Outcome) -> TrialState {
-    match outcome {
-        Outcome::Quality { .. } | Outcome::Collision { .. } => TrialState::Completed,
-        Outcome::Failed { .. } => TrialState::Failed,
-        Outcome::Abandoned => TrialState::Abandoned,
     }
 }
 
@@ -228,7 +219,7 @@ impl Db {
             returning_trial!()
         ))
         .bind(study_id)
-        .bind(state_of(outcome).as_str())
+        .bind(TrialState::of(outcome).as_str())
         .bind(points::encode(point))
         .bind(columns.kind)
         .bind(columns.quality)
@@ -248,7 +239,7 @@ impl Db {
              WHERE id = ? AND study_id = ? AND state = 'pending'",
             returning_trial!()
         ))
-        .bind(state_of(outcome).as_str())
+        .bind(TrialState::of(outcome).as_str())
         .bind(columns.kind)
         .bind(columns.quality)
         .bind(columns.contacts)

@@ -7,7 +7,9 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::separation::Separation;
-use super::settings::{EngineSettings, Hyperparameters, SigmaPointBounds, Strategy};
+use super::settings::{
+    EngineSettings, Hyperparameters, SettingsError, SigmaPointBounds, Strategy, validate,
+};
 use crate::math::acquisition::SigmaPoints;
 use crate::math::design::latin_hypercube;
 use crate::math::gp::GaussianProcess;
@@ -56,6 +58,18 @@ pub struct AskContext<'a> {
     pub jump: bool,
 }
 
+impl<'a> AskContext<'a> {
+    /// A context without a stagnation jump.
+    pub fn new(asked: usize, observations: &'a [Observation], pending: &'a [Vec<f64>]) -> Self {
+        Self {
+            asked,
+            observations,
+            pending,
+            jump: false,
+        }
+    }
+}
+
 /// A point proposed for evaluation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Suggestion {
@@ -101,66 +115,17 @@ pub struct ChainState {
     pub particles: Vec<Vec<f64>>,
 }
 
-/// Why settings are unusable.
+/// Why an engine call failed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum SettingsError {
-    #[error("input_noise has {got} entries, the study has {dims} parameters")]
-    InputNoiseLength { got: usize, dims: usize },
-    #[error("input_noise must be finite and non-negative")]
-    InputNoise,
-    #[error("sigma_point_k must be finite and non-negative")]
-    SigmaPointK,
-    #[error("observation_noise must be finite and positive")]
-    ObservationNoise,
-    #[error("collision penalty lambda must be finite and non-negative")]
-    Lambda,
-    #[error("MCMC needs at least one particle")]
-    Particles,
-    #[error("min_separation must be finite and non-negative")]
-    MinSeparation,
-    #[error(
-        "fixed hyperparameters need {dims} positive length-scales and a positive signal variance"
-    )]
-    FixedHyperparameters { dims: usize },
-}
-
-/// Validates settings for a `dims`-dimensional study.
-pub fn validate(dims: usize, s: &EngineSettings) -> Result<(), SettingsError> {
-    if s.input_noise.len() != dims {
-        return Err(SettingsError::InputNoiseLength {
-            got: s.input_noise.len(),
-            dims,
-        });
-    }
-    if !s.input_noise.iter().all(|v| v.is_finite() && *v >= 0.0) {
-        return Err(SettingsError::InputNoise);
-    }
-    if !(s.sigma_point_k.is_finite() && s.sigma_point_k >= 0.0) {
-        return Err(SettingsError::SigmaPointK);
-    }
-    if !(s.observation_noise.is_finite() && s.observation_noise > 0.0) {
-        return Err(SettingsError::ObservationNoise);
-    }
-    let lambda = s.collision_penalty.lambda;
-    if !(lambda.is_finite() && lambda >= 0.0) {
-        return Err(SettingsError::Lambda);
-    }
-    if !(s.min_separation.is_finite() && s.min_separation >= 0.0) {
-        return Err(SettingsError::MinSeparation);
-    }
-    match &s.hyperparameters {
-        Hyperparameters::Mcmc { particles, .. } if *particles == 0 => Err(SettingsError::Particles),
-        Hyperparameters::Fixed {
-            length_scales,
-            signal_variance,
-        } if length_scales.len() != dims
-            || !length_scales.iter().all(|l| l.is_finite() && *l > 0.0)
-            || !(signal_variance.is_finite() && *signal_variance > 0.0) =>
-        {
-            Err(SettingsError::FixedHyperparameters { dims })
-        }
-        _ => Ok(()),
-    }
+pub enum EngineError {
+    #[error("stored settings are invalid: {0}")]
+    Settings(#[from] SettingsError),
+    #[error("no hyperparameter sample gave a kernel matrix that could be factorised")]
+    NoParticle,
+    #[error("the engine broke its contract: {0}")]
+    Contract(String),
+    #[error("the engine panicked: {0}")]
+    Panicked(String),
 }
 
 /// Seed-stream tags, so that each use of randomness draws from its own stream.
@@ -289,7 +254,11 @@ impl Engine {
     /// earlier points of this batch, enter the model as fantasies at the mixture mean ("kriging
     /// believer"); no model-based or random point comes closer than the study's separation to
     /// them or to an observed point.
-    pub fn suggest(&mut self, context: &AskContext<'_>, count: usize) -> Vec<Suggestion> {
+    pub fn suggest(
+        &mut self,
+        context: &AskContext<'_>,
+        count: usize,
+    ) -> Result<Vec<Suggestion>, EngineError> {
         let AskContext {
             asked,
             observations,
@@ -312,14 +281,14 @@ impl Engine {
                 }
             } else {
                 Suggestion {
-                    x: self.maximise_acquisition(index, observations, &chosen),
+                    x: self.maximise_acquisition(index, observations, &chosen)?,
                     origin: Origin::Acquisition,
                 }
             };
             chosen.push(suggestion.x.clone());
             out.push(suggestion);
         }
-        out
+        Ok(out)
     }
 
     /// The points a suggestion must keep its separation from: `chosen` (pending and earlier in
@@ -357,11 +326,11 @@ impl Engine {
     }
 
     /// Both incumbents for these observations (none when there are none).
-    pub fn incumbents(&mut self, observations: &[Observation]) -> Incumbents {
+    pub fn incumbents(&mut self, observations: &[Observation]) -> Result<Incumbents, EngineError> {
         if observations.is_empty() {
-            return Incumbents::default();
+            return Ok(Incumbents::default());
         }
-        self.fit(observations).incumbents.clone()
+        Ok(self.fit(observations)?.incumbents.clone())
     }
 
     /// The mixture's mean, standard deviation, EI and UEI at `points` (raw target scale).
@@ -370,12 +339,12 @@ impl Engine {
         &mut self,
         observations: &[Observation],
         points: &[Vec<f64>],
-    ) -> Vec<Prediction> {
+    ) -> Result<Vec<Prediction>, EngineError> {
         if observations.is_empty() || points.is_empty() {
-            return Vec::new();
+            return Ok(Vec::new());
         }
         let sigma = self.sigma.clone();
-        let fitted = self.fit(observations);
+        let fitted = self.fit(observations)?;
         let pts = to_matrix(points, fitted.x.ncols());
         let Standardisation { mean, scale } = fitted.standardisation;
         let (mu, var) = fitted.mixture.predict(pts.as_ref());
@@ -387,14 +356,14 @@ impl Engine {
             &sigma,
             fitted.improvement_target,
         );
-        (0..points.len())
+        Ok((0..points.len())
             .map(|j| Prediction {
                 mean: mean + scale * mu[j],
                 std: scale * var[j].sqrt(),
                 ei: scale * ei[j],
                 uei: scale * uei[j],
             })
-            .collect()
+            .collect())
     }
 
     /// The maximiser of the strategy's acquisition, given fantasies at `chosen`, outside the
@@ -406,7 +375,7 @@ impl Engine {
         index: usize,
         observations: &[Observation],
         chosen: &[Vec<f64>],
-    ) -> Vec<f64> {
+    ) -> Result<Vec<f64>, EngineError> {
         let dims = self.dims;
         let strategy = self.settings.strategy;
         let seed = self.settings.seed;
@@ -418,13 +387,13 @@ impl Engine {
             .into_iter()
             .map(<[f64]>::to_vec)
             .collect();
-        let fitted = self.fit(observations);
+        let fitted = self.fit(observations)?;
         let target = fitted.improvement_target;
         let fantasised;
         let mixture = if chosen.is_empty() {
             &fitted.mixture
         } else {
-            fantasised = fitted.with_fantasies(chosen);
+            fantasised = fitted.with_fantasies(chosen)?;
             &fantasised
         };
         let excluded = |x: &[f64]| kept_off.iter().any(|p| separation.too_close(p, x));
@@ -469,23 +438,25 @@ impl Engine {
             .map(|inc| inc.x.clone())
             .collect();
         stage.extend(incumbents, &mut acquisition);
-        match refine(&mut acquisition, &stage, dims, &maximiser, &excluded) {
-            Some((x, _)) => x,
-            None => stage.farthest_from(&kept_off, |a, b| separation.scaled_distance(a, b)),
-        }
+        Ok(
+            match refine(&mut acquisition, &stage, dims, &maximiser, &excluded) {
+                Some((x, _)) => x,
+                None => stage.farthest_from(&kept_off, |a, b| separation.scaled_distance(a, b)),
+            },
+        )
     }
 
     /// The model for `observations`, refitted only when they changed.
-    fn fit(&mut self, observations: &[Observation]) -> &Fitted {
+    fn fit(&mut self, observations: &[Observation]) -> Result<&Fitted, EngineError> {
         let key = observations_key(observations);
-        if self.fitted.as_ref().is_none_or(|f| f.key != key) {
-            let fitted = self.condition(key, observations);
-            self.fitted = Some(fitted);
-        }
-        self.fitted.as_ref().expect("just fitted")
+        let fitted = match self.fitted.take() {
+            Some(f) if f.key == key => f,
+            _ => self.condition(key, observations)?,
+        };
+        Ok(self.fitted.insert(fitted))
     }
 
-    fn condition(&mut self, key: u64, observations: &[Observation]) -> Fitted {
+    fn condition(&mut self, key: u64, observations: &[Observation]) -> Result<Fitted, EngineError> {
         let n = observations.len();
         let x = Mat::from_fn(n, self.dims, |i, k| observations[i].x[k]);
         let raw: Vec<f64> = observations.iter().map(|o| o.y).collect();
@@ -509,7 +480,7 @@ impl Engine {
                 GaussianProcess::fit_with(&diffs, x.as_ref(), &y, kernel_of(t), noise_variance).ok()
             })
             .collect();
-        let mixture = Mixture::new(particles);
+        let mixture = Mixture::new(particles).ok_or(EngineError::NoParticle)?;
 
         let observed_best = argmax(&raw);
         let u = mixture.unscented_mean(x.as_ref(), &self.sigma);
@@ -530,7 +501,7 @@ impl Engine {
             Strategy::Bo => y[observed_best],
             Strategy::Ubo => u[unscented_best],
         };
-        Fitted {
+        Ok(Fitted {
             key,
             x,
             y,
@@ -540,7 +511,7 @@ impl Engine {
             mixture,
             incumbents,
             improvement_target,
-        }
+        })
     }
 
     /// The hyperparameter particles for `n` observations, advancing the saved chain when the data
@@ -604,7 +575,7 @@ impl Engine {
 
 impl Fitted {
     /// The mixture conditioned also on `pending` points, each observed at the mixture mean.
-    fn with_fantasies(&self, pending: &[Vec<f64>]) -> Mixture {
+    fn with_fantasies(&self, pending: &[Vec<f64>]) -> Result<Mixture, EngineError> {
         let d = self.x.ncols();
         let p = to_matrix(pending, d);
         let believed = self.mixture.mean(p.as_ref());
@@ -622,7 +593,7 @@ impl Fitted {
                     .ok()
             })
             .collect();
-        Mixture::new(particles)
+        Mixture::new(particles).ok_or(EngineError::NoParticle)
     }
 }
 

@@ -104,7 +104,48 @@ pub enum Outcome {
     Abandoned,
 }
 
+/// The largest |quality| accepted. The model standardises qualities by their mean and
+/// standard deviation: with |q| up to 1e100 the sum of the squares of a study's qualities stays
+/// far inside the range of a 64-bit float (up to about 1e308), where larger ones overflow it
+/// (1e200 squared is infinite) and leave the model without a finite mean.
+pub const MAX_QUALITY: f64 = 1e100;
+
+/// Why a told outcome is refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum OutcomeError {
+    #[error(
+        "a quality must be a finite number between -{MAX_QUALITY:e} and {MAX_QUALITY:e}, got {0}"
+    )]
+    Quality(f64),
+    #[error("a failure reason must be at most {max} bytes, got {got}", max = super::text::MAX_TEXT)]
+    Reason { got: usize },
+}
+
+impl OutcomeError {
+    /// The pointer of the field at fault, inside the outcome object.
+    pub fn pointer(&self) -> &'static str {
+        match self {
+            OutcomeError::Quality(_) => "/value",
+            OutcomeError::Reason { .. } => "/reason",
+        }
+    }
+}
+
 impl Outcome {
+    /// The outcome, if the model and storage can take it: a quality finite and within
+    /// [`MAX_QUALITY`], a failure reason of bounded length.
+    pub fn checked(self) -> Result<Self, OutcomeError> {
+        match &self {
+            Outcome::Quality { value } if value.is_nan() || value.abs() > MAX_QUALITY => {
+                Err(OutcomeError::Quality(*value))
+            }
+            Outcome::Failed { reason } if reason.len() > super::text::MAX_TEXT => {
+                Err(OutcomeError::Reason { got: reason.len() })
+            }
+            _ => Ok(self),
+        }
+    }
+
     /// The value this outcome contributes to the surrogate model, if any, given the range of
     /// the qualities the study has seen.
     pub fn target(&self, penalty: &CollisionPenalty, qualities: &QualityRange) -> Option<f64> {
@@ -163,6 +204,19 @@ mod tests {
         let mut grown = QualityRange::default();
         [0.01, 0.0, 0.03].into_iter().for_each(|q| grown.include(q));
         assert_eq!(grown, seen);
+    }
+
+    #[test]
+    fn qualities_the_model_cannot_represent_are_refused() {
+        let q = |value| Outcome::Quality { value }.checked();
+        assert!(q(1e100).is_ok() && q(-1e100).is_ok() && q(0.03).is_ok());
+        for bad in [1e200, -2e101, f64::NAN, f64::INFINITY] {
+            assert!(q(bad).is_err(), "{bad}");
+        }
+        let long = Outcome::Failed {
+            reason: "x".repeat(1001),
+        };
+        assert_eq!(long.checked().unwrap_err().pointer(), "/reason");
     }
 
     #[test]

@@ -37,12 +37,18 @@ pub enum Hyperparameters {
     },
 }
 
+/// The default MCMC: the reference library's 10 particles and 100 burn-in sweeps, then one
+/// sweep per chain each time the data change.
+pub const DEFAULT_PARTICLES: usize = 10;
+pub const DEFAULT_BURN_IN: usize = 100;
+pub const DEFAULT_SWEEPS: usize = 1;
+
 impl Default for Hyperparameters {
     fn default() -> Self {
         Hyperparameters::Mcmc {
-            particles: 10,
-            burn_in: 100,
-            sweeps: 1,
+            particles: DEFAULT_PARTICLES,
+            burn_in: DEFAULT_BURN_IN,
+            sweeps: DEFAULT_SWEEPS,
         }
     }
 }
@@ -124,5 +130,184 @@ impl EngineSettings {
             min_separation: 0.0,
             ..Self::defaults(dims, strategy, seed)
         }
+    }
+}
+
+/// Why settings are unusable.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SettingsError {
+    #[error("input_noise has {got} entries, the study has {dims} parameters")]
+    InputNoiseLength { got: usize, dims: usize },
+    #[error("input_noise must be finite and non-negative")]
+    InputNoise,
+    #[error("sigma_point_k must be finite and non-negative")]
+    SigmaPointK,
+    #[error("observation_noise must be finite and positive")]
+    ObservationNoise,
+    #[error("collision penalty lambda must be finite and non-negative")]
+    Lambda,
+    #[error("MCMC needs at least one particle")]
+    Particles,
+    #[error("min_separation must be finite and non-negative")]
+    MinSeparation,
+    #[error(
+        "fixed hyperparameters need {dims} positive length-scales and a positive signal variance"
+    )]
+    FixedHyperparameters { dims: usize },
+}
+
+/// Validates settings for a `dims`-dimensional study.
+pub fn validate(dims: usize, s: &EngineSettings) -> Result<(), SettingsError> {
+    if s.input_noise.len() != dims {
+        return Err(SettingsError::InputNoiseLength {
+            got: s.input_noise.len(),
+            dims,
+        });
+    }
+    if !s.input_noise.iter().all(|v| v.is_finite() && *v >= 0.0) {
+        return Err(SettingsError::InputNoise);
+    }
+    if !(s.sigma_point_k.is_finite() && s.sigma_point_k >= 0.0) {
+        return Err(SettingsError::SigmaPointK);
+    }
+    if !(s.observation_noise.is_finite() && s.observation_noise > 0.0) {
+        return Err(SettingsError::ObservationNoise);
+    }
+    let lambda = s.collision_penalty.lambda;
+    if !(lambda.is_finite() && lambda >= 0.0) {
+        return Err(SettingsError::Lambda);
+    }
+    if !(s.min_separation.is_finite() && s.min_separation >= 0.0) {
+        return Err(SettingsError::MinSeparation);
+    }
+    match &s.hyperparameters {
+        Hyperparameters::Mcmc { particles, .. } if *particles == 0 => Err(SettingsError::Particles),
+        Hyperparameters::Fixed {
+            length_scales,
+            signal_variance,
+        } if length_scales.len() != dims
+            || !length_scales.iter().all(|l| l.is_finite() && *l > 0.0)
+            || !(signal_variance.is_finite() && *signal_variance > 0.0) =>
+        {
+            Err(SettingsError::FixedHyperparameters { dims })
+        }
+        _ => Ok(()),
+    }
+}
+
+impl SettingsError {
+    /// The JSON pointer of the create request's field at fault.
+    pub fn pointer(&self) -> &'static str {
+        match self {
+            SettingsError::InputNoiseLength { .. } | SettingsError::InputNoise => "/input_noise",
+            SettingsError::SigmaPointK => "/sigma_point_k",
+            SettingsError::ObservationNoise => "/observation_noise",
+            SettingsError::Lambda => "/collision_penalty/lambda",
+            SettingsError::Particles => "/hyperparameters/particles",
+            SettingsError::MinSeparation => "/min_separation",
+            SettingsError::FixedHyperparameters { .. } => "/hyperparameters",
+        }
+    }
+}
+
+/// Input noise as a request gives it: one standard deviation for every parameter, or one each.
+#[derive(Debug, Clone, PartialEq)]
+pub enum InputNoise {
+    Uniform(f64),
+    PerParameter(Vec<f64>),
+}
+
+/// The collision penalty as a request gives it.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PenaltyRequest {
+    pub enabled: Option<bool>,
+    pub lambda: Option<f64>,
+    pub scale: Option<PenaltyScale>,
+}
+
+/// The hyperparameter mode as a request gives it.
+#[derive(Debug, Clone, PartialEq)]
+pub enum HyperparametersRequest {
+    Mcmc {
+        particles: Option<usize>,
+        burn_in: Option<usize>,
+        sweeps: Option<usize>,
+    },
+    Map,
+    Fixed {
+        length_scales: Vec<f64>,
+        signal_variance: f64,
+    },
+}
+
+/// A study's settings as a create request gives them: what is absent takes the default.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SettingsRequest {
+    pub strategy: Option<Strategy>,
+    pub input_noise: Option<InputNoise>,
+    pub sigma_point_k: Option<f64>,
+    pub sigma_points: Option<SigmaPointBounds>,
+    pub initial_design: Option<usize>,
+    pub observation_noise: Option<f64>,
+    pub collision_penalty: Option<PenaltyRequest>,
+    pub hyperparameters: Option<HyperparametersRequest>,
+    pub min_separation: Option<f64>,
+    pub stagnation_jump: Option<usize>,
+    pub seed: Option<u64>,
+}
+
+impl EngineSettings {
+    /// The settings of a `dims`-dimensional study: `request`'s values, [`EngineSettings::defaults`]
+    /// for the others, a fresh random seed when none is given; checked.
+    pub fn resolve(dims: usize, request: SettingsRequest) -> Result<Self, SettingsError> {
+        let seed = request.seed.unwrap_or_else(rand::random);
+        let defaults = Self::defaults(dims, request.strategy.unwrap_or_default(), seed);
+        let penalty = request.collision_penalty.unwrap_or_default();
+        let hyperparameters = match request.hyperparameters {
+            None => defaults.hyperparameters.clone(),
+            Some(HyperparametersRequest::Mcmc {
+                particles,
+                burn_in,
+                sweeps,
+            }) => Hyperparameters::Mcmc {
+                particles: particles.unwrap_or(DEFAULT_PARTICLES),
+                burn_in: burn_in.unwrap_or(DEFAULT_BURN_IN),
+                sweeps: sweeps.unwrap_or(DEFAULT_SWEEPS),
+            },
+            Some(HyperparametersRequest::Map) => Hyperparameters::Map,
+            Some(HyperparametersRequest::Fixed {
+                length_scales,
+                signal_variance,
+            }) => Hyperparameters::Fixed {
+                length_scales,
+                signal_variance,
+            },
+        };
+        let settings = Self {
+            input_noise: match request.input_noise {
+                None => defaults.input_noise.clone(),
+                Some(InputNoise::Uniform(s)) => vec![s; dims],
+                Some(InputNoise::PerParameter(v)) => v,
+            },
+            sigma_point_k: request.sigma_point_k.unwrap_or(defaults.sigma_point_k),
+            sigma_points: request.sigma_points.unwrap_or(defaults.sigma_points),
+            initial_design: request.initial_design.unwrap_or(defaults.initial_design),
+            observation_noise: request
+                .observation_noise
+                .unwrap_or(defaults.observation_noise),
+            collision_penalty: CollisionPenalty {
+                enabled: penalty
+                    .enabled
+                    .unwrap_or(defaults.collision_penalty.enabled),
+                lambda: penalty.lambda.unwrap_or(defaults.collision_penalty.lambda),
+                scale: penalty.scale.unwrap_or(defaults.collision_penalty.scale),
+            },
+            hyperparameters,
+            min_separation: request.min_separation.unwrap_or(defaults.min_separation),
+            stagnation_jump: request.stagnation_jump.unwrap_or(defaults.stagnation_jump),
+            ..defaults
+        };
+        validate(dims, &settings)?;
+        Ok(settings)
     }
 }

@@ -1,6 +1,10 @@
 //! Search spaces: named parameters with bounds in the user's units, mapped to the unit cube.
 
+use std::collections::BTreeMap;
+
 use serde::{Deserialize, Serialize};
+
+use super::text::{self, Violation};
 
 /// One named, bounded, continuous parameter.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -17,9 +21,12 @@ pub enum SpaceError {
     Dimension { got: usize, max: usize },
     #[error("parameter '{0}' is defined twice")]
     DuplicateName(String),
-    #[error("parameter name must not be empty")]
-    EmptyName,
-    #[error("parameter '{name}': bounds must be finite with low < high, got [{low}, {high}]")]
+    #[error("parameter {index}: {detail}")]
+    Name { index: usize, detail: String },
+    #[error(
+        "parameter '{name}': bounds must be finite with low < high and a width that is finite \
+         and at least {MIN_RELATIVE_WIDTH:e} of their magnitude, got [{low}, {high}]"
+    )]
     Bounds { name: String, low: f64, high: f64 },
     #[error("point has {got} coordinates, the space has {expected}")]
     Length { got: usize, expected: usize },
@@ -40,8 +47,29 @@ pub struct Space {
     parameters: Vec<Parameter>,
 }
 
+/// The narrowest accepted bounds, relative to their magnitude: the unit cube then maps onto
+/// millions of distinct values of the parameter (a 64-bit float resolves about 2.2e-16 of it).
+pub const MIN_RELATIVE_WIDTH: f64 = 1e-9;
+
+/// The longest parameter name, in bytes.
+pub const MAX_NAME: usize = 128;
+
+impl SpaceError {
+    /// The JSON pointer of the create request's field at fault.
+    pub fn pointer(&self) -> String {
+        match self {
+            SpaceError::Name { index, .. } => format!("/parameters/{index}/name"),
+            SpaceError::DuplicateName(name) | SpaceError::Bounds { name, .. } => {
+                format!("/parameters/{}", text::pointer_segment(name))
+            }
+            _ => "/parameters".to_owned(),
+        }
+    }
+}
+
 impl Space {
-    /// The most parameters a study may have.
+    /// The most parameters a study may have: the engine's global stage spends 500 acquisition
+    /// evaluations per dimension and the sigma points are 2d + 1 per candidate.
     pub const MAX_DIMENSIONS: usize = 16;
 
     pub fn new(parameters: Vec<Parameter>) -> Result<Self, SpaceError> {
@@ -53,13 +81,19 @@ impl Space {
             });
         }
         for (i, p) in parameters.iter().enumerate() {
-            if p.name.is_empty() {
-                return Err(SpaceError::EmptyName);
-            }
+            text::check("a parameter name", &p.name, MAX_NAME)
+                .map_err(|detail| SpaceError::Name { index: i, detail })?;
             if parameters[..i].iter().any(|q| q.name == p.name) {
                 return Err(SpaceError::DuplicateName(p.name.clone()));
             }
-            if !(p.low.is_finite() && p.high.is_finite() && p.low < p.high) {
+            let width = p.high - p.low;
+            let magnitude = p.low.abs().max(p.high.abs());
+            let usable = p.low.is_finite()
+                && p.high.is_finite()
+                && width.is_finite()
+                && width > 0.0
+                && width >= MIN_RELATIVE_WIDTH * magnitude;
+            if !usable {
                 return Err(SpaceError::Bounds {
                     name: p.name.clone(),
                     low: p.low,
@@ -68,6 +102,50 @@ impl Space {
             }
         }
         Ok(Self { parameters })
+    }
+
+    /// A point given by parameter name, mapped into the unit cube. Every parameter must be
+    /// present, no other name may be, and each value must be finite and inside its bounds; the
+    /// violations point at the names (`/<name>`, relative to the point).
+    pub fn unit_point(
+        &self,
+        assignment: &BTreeMap<String, f64>,
+    ) -> Result<Vec<f64>, Vec<Violation>> {
+        let at = |name: &str| format!("/{}", text::pointer_segment(name));
+        let mut errors: Vec<Violation> = assignment
+            .keys()
+            .filter(|name| !self.parameters.iter().any(|p| &p.name == *name))
+            .map(|name| Violation::new(at(name), format!("the study has no parameter '{name}'")))
+            .collect();
+        let mut values = Vec::with_capacity(self.dims());
+        for p in &self.parameters {
+            match assignment.get(&p.name) {
+                Some(v) => values.push(*v),
+                None => errors.push(Violation::new(
+                    at(&p.name),
+                    format!("parameter '{}' is missing", p.name),
+                )),
+            }
+        }
+        if !errors.is_empty() {
+            return Err(errors);
+        }
+        self.to_unit(&values).map_err(|e| {
+            let pointer = match &e {
+                SpaceError::OutOfBounds { name, .. } | SpaceError::NotFinite { name } => at(name),
+                _ => String::new(),
+            };
+            vec![Violation::new(pointer, e.to_string())]
+        })
+    }
+
+    /// A unit-cube point in the user's units, by parameter name.
+    pub fn assignment(&self, unit: &[f64]) -> BTreeMap<String, f64> {
+        self.parameters
+            .iter()
+            .map(|p| p.name.clone())
+            .zip(self.from_unit(unit))
+            .collect()
     }
 
     pub fn parameters(&self) -> &[Parameter] {
@@ -165,14 +243,48 @@ mod tests {
             Err(SpaceError::NotFinite { .. })
         ));
         assert!(Space::new(vec![]).is_err());
-        let p = Parameter {
-            name: "a".into(),
-            low: 1.0,
-            high: 1.0,
+        let bounds = |low: f64, high: f64| {
+            Space::new(vec![Parameter {
+                name: "a".into(),
+                low,
+                high,
+            }])
         };
-        assert!(matches!(
-            Space::new(vec![p]),
-            Err(SpaceError::Bounds { .. })
-        ));
+        for (low, high) in [
+            (1.0, 1.0),
+            (-1e308, 1e308),
+            (1e10, 1e10 + 1e-3),
+            (0.0, f64::NAN),
+        ] {
+            assert!(
+                matches!(bounds(low, high), Err(SpaceError::Bounds { .. })),
+                "[{low}, {high}]"
+            );
+        }
+        assert!(bounds(1e10, 1e10 + 100.0).is_ok() && bounds(0.0, 1e-30).is_ok());
+        let named = |name: &str| {
+            Space::new(vec![Parameter {
+                name: name.into(),
+                low: 0.0,
+                high: 1.0,
+            }])
+        };
+        for bad in ["", " ", "a\0b", &"n".repeat(129)] {
+            let e = named(bad).unwrap_err();
+            assert_eq!(e.pointer(), "/parameters/0/name", "{bad:?}");
+        }
+        let pts = space();
+        let named_point = |pairs: &[(&str, f64)]| -> BTreeMap<String, f64> {
+            pairs.iter().map(|(k, v)| ((*k).to_owned(), *v)).collect()
+        };
+        assert_eq!(
+            pts.unit_point(&named_point(&[("dx", 0.0), ("dy", 0.05)])),
+            Ok(vec![0.5, 0.5])
+        );
+        let errors = pts
+            .unit_point(&named_point(&[("dx", 0.0), ("dz", 1.0)]))
+            .unwrap_err();
+        let pointers: Vec<&str> = errors.iter().map(|e| e.pointer.as_str()).collect();
+        assert_eq!(pointers, ["/dz", "/dy"]);
     }
 }

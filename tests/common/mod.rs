@@ -1,4 +1,4 @@
-//! A ubo server on a loopback port with a fresh SQLite file, and a small client for it.
+//! A ubo server on a loopback port with a fresh SQLite file, reached through `ubo-client`.
 #![allow(dead_code)]
 
 use serde::Serialize;
@@ -7,10 +7,12 @@ use serde_json::{Value, json};
 use tokio::net::TcpListener;
 use ubo::http::ServerConfig;
 use ubo::wire::{AskResponse, Id, Problem, Study, Trial};
+use ubo_client::Client;
 
 pub struct TestServer {
     pub base: String,
-    pub client: reqwest::Client,
+    /// The typed client; `client.http()` for raw requests.
+    pub client: Client,
     pub dir: tempfile::TempDir,
     stop: Option<tokio::sync::oneshot::Sender<()>>,
     task: Option<tokio::task::JoinHandle<anyhow::Result<()>>>,
@@ -27,27 +29,18 @@ impl TestServer {
         let task = tokio::spawn(ubo::http::serve(listener, config, async {
             let _ = stopped.await;
         }));
-        let server = Self {
+        let client = Client::new(base.clone()).expect("a client");
+        client
+            .wait_healthy(std::time::Duration::from_secs(5))
+            .await
+            .unwrap_or_else(|e| panic!("server at {base} never became healthy: {e}"));
+        Self {
             base,
-            client: reqwest::Client::new(),
+            client,
             dir,
             stop: Some(stop),
             task: Some(task),
-        };
-        server.wait_healthy().await;
-        server
-    }
-
-    pub async fn wait_healthy(&self) {
-        for _ in 0..200 {
-            if let Ok(r) = self.client.get(self.url("/healthz")).send().await
-                && r.status().is_success()
-            {
-                return;
-            }
-            tokio::time::sleep(std::time::Duration::from_millis(25)).await;
         }
-        panic!("server at {} never became healthy", self.base);
     }
 
     /// Stops the server gracefully and waits for it.
@@ -61,15 +54,23 @@ impl TestServer {
     }
 
     pub fn url(&self, path: &str) -> String {
-        format!("{}{path}", self.base)
+        self.client.url(path)
     }
 
+    /// A raw GET, for checking statuses and bodies as they are.
     pub async fn get(&self, path: &str) -> reqwest::Response {
-        self.client.get(self.url(path)).send().await.expect("GET")
+        self.client
+            .http()
+            .get(self.url(path))
+            .send()
+            .await
+            .expect("GET")
     }
 
+    /// A raw POST of a JSON body.
     pub async fn post(&self, path: &str, body: &impl Serialize) -> reqwest::Response {
         self.client
+            .http()
             .post(self.url(path))
             .json(body)
             .send()
@@ -78,24 +79,103 @@ impl TestServer {
     }
 
     pub async fn create_study(&self, body: Value) -> Study {
-        ok(self.post("/v1/studies", &body).await, 201).await
+        self.client
+            .post("/v1/studies", &body)
+            .await
+            .unwrap_or_else(|e| panic!("create study: {e}"))
     }
 
     pub async fn ask(&self, study: Id, body: Value) -> AskResponse {
-        ok(
-            self.post(&format!("/v1/studies/{study}/ask"), &body).await,
-            200,
-        )
-        .await
+        self.client
+            .post(&format!("/v1/studies/{study}/ask"), &body)
+            .await
+            .unwrap_or_else(|e| panic!("ask: {e}"))
     }
 
     pub async fn tell(&self, study: Id, trial: Id, outcome: Value) -> Trial {
         let path = format!("/v1/studies/{study}/trials/{trial}/tell");
-        ok(self.post(&path, &json!({ "outcome": outcome })).await, 200).await
+        self.client
+            .post(&path, &json!({ "outcome": outcome }))
+            .await
+            .unwrap_or_else(|e| panic!("tell: {e}"))
     }
 
     pub async fn study(&self, study: Id) -> Study {
-        ok(self.get(&format!("/v1/studies/{study}")).await, 200).await
+        self.client
+            .study(study)
+            .await
+            .unwrap_or_else(|e| panic!("study: {e}"))
+    }
+}
+
+/// The real `ubo` binary serving a database on a free loopback port.
+pub struct Binary {
+    child: std::process::Child,
+    pub client: Client,
+}
+
+impl Binary {
+    /// Starts `ubo serve` on `db` with `args` added, and waits until it answers.
+    pub async fn start(db: &std::path::Path, args: &[&str]) -> Self {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let child = std::process::Command::new(env!("CARGO_BIN_EXE_ubo"))
+            .args(["serve", "--addr", &format!("127.0.0.1:{port}")])
+            .arg("--db")
+            .arg(db)
+            .args(args)
+            .env("RUST_LOG", "warn")
+            .stdout(std::process::Stdio::null())
+            .spawn()
+            .expect("start ubo");
+        let client = Client::new(format!("http://127.0.0.1:{port}")).unwrap();
+        let binary = Self { child, client };
+        binary
+            .client
+            .wait_healthy(std::time::Duration::from_secs(10))
+            .await
+            .unwrap_or_else(|e| panic!("ubo did not come up on port {port}: {e}"));
+        binary
+    }
+
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    pub fn try_wait(&mut self) -> std::io::Result<Option<std::process::ExitStatus>> {
+        self.child.try_wait()
+    }
+
+    /// POST `body` to `path`; the call must succeed.
+    pub async fn post<T: DeserializeOwned>(&self, path: &str, body: Value) -> T {
+        self.client
+            .post(path, &body)
+            .await
+            .unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// GET `path`; the call must succeed.
+    pub async fn get<T: DeserializeOwned>(&self, path: &str) -> T {
+        self.client
+            .get(path)
+            .await
+            .unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// SIGKILL: no shutdown, no checkpoint.
+    pub fn kill(mut self) {
+        self.child.kill().expect("SIGKILL");
+        self.child.wait().unwrap();
+    }
+}
+
+impl Drop for Binary {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
     }
 }
 
@@ -125,6 +205,31 @@ pub async fn problem(response: reqwest::Response, status: u16) -> Problem {
         "{text}"
     );
     problem
+}
+
+/// The separation rule with the default min_separation (0.5) and input noise (0.03): two unit
+/// points closer than 1 on this scale are one point to the engine.
+pub fn scaled_distance(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| ((p - q) / (0.5 * 0.03)).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// No trial from index `from` on is closer than the separation rule to any earlier trial.
+pub fn assert_separated(trials: &[Trial], from: usize) {
+    for (i, t) in trials.iter().enumerate().skip(from) {
+        for earlier in &trials[..i] {
+            let d = scaled_distance(&t.unit, &earlier.unit);
+            assert!(
+                d >= 1.0,
+                "trial {} within {d:.3} separations of trial {}",
+                t.id,
+                earlier.id
+            );
+        }
+    }
 }
 
 /// A 1-D study on [0, 1] with fast fixed hyperparameters.

@@ -20,9 +20,10 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use anyhow::{Context, Result, bail};
 use indicatif::ProgressBar;
 
-use crate::local_server::LocalServer;
-use crate::optimize::{self, HyperArg, OnOff, StrategyArg};
+use crate::optimize::{self, HyperArg, OnOff};
+use crate::server::Server;
 use crate::{Measure, ObjectKind};
+use ubo_client::wire::Strategy;
 
 /// One of the paper's compared set-ups.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -32,7 +33,7 @@ pub struct Configuration {
     /// Table 1's row label.
     pub label: &'static str,
     pub dims: u8,
-    pub strategy: StrategyArg,
+    pub strategy: Strategy,
     pub penalty: OnOff,
 }
 
@@ -42,28 +43,28 @@ pub const CONFIGURATIONS: [Configuration; 4] = [
         key: "2d-ubo-cp",
         label: "2D UBO CP",
         dims: 2,
-        strategy: StrategyArg::Ubo,
+        strategy: Strategy::Ubo,
         penalty: OnOff::On,
     },
     Configuration {
         key: "3d-ubo-nocp",
         label: "3D UBO no CP",
         dims: 3,
-        strategy: StrategyArg::Ubo,
+        strategy: Strategy::Ubo,
         penalty: OnOff::Off,
     },
     Configuration {
         key: "3d-ubo-cp",
         label: "3D UBO CP",
         dims: 3,
-        strategy: StrategyArg::Ubo,
+        strategy: Strategy::Ubo,
         penalty: OnOff::On,
     },
     Configuration {
         key: "3d-bo-cp",
         label: "3D BO CP",
         dims: 3,
-        strategy: StrategyArg::Bo,
+        strategy: Strategy::Bo,
         penalty: OnOff::On,
     },
 ];
@@ -299,18 +300,13 @@ pub fn run(args: &Args) -> Result<Outcome> {
         bail!("no runs selected");
     }
 
-    let (server, local) = match &args.server {
-        Some(url) => (url.clone(), None),
-        None => {
-            // One database per shard: shards may run at the same time on one machine.
-            let db = match args.shard.count {
-                1 => "ubo.db".to_owned(),
-                n => format!("ubo-shard{}of{n}.db", args.shard.index),
-            };
-            let local = LocalServer::start(&args.out.join(db))?;
-            (local.base().to_owned(), Some(local))
-        }
+    // One database per shard: shards may run at the same time on one machine.
+    let db = match args.shard.count {
+        1 => "ubo.db".to_owned(),
+        n => format!("ubo-shard{}of{n}.db", args.shard.index),
     };
+    let target = Server::at_or_local(args.server.as_deref(), &args.out.join(db))?;
+    let server = target.base().to_owned();
 
     let bar = optimize::progress_bar(todo.len() as u64 * u64::from(trials), args.quiet);
     if !done.is_empty() && !args.quiet {
@@ -351,9 +347,7 @@ pub fn run(args: &Args) -> Result<Outcome> {
         }
     });
     bar.finish_and_clear();
-    if let Some(l) = local {
-        l.stop()?;
-    }
+    target.stop()?;
     let failures = failures.into_inner().expect("failure list");
     if !failures.is_empty() {
         bail!(

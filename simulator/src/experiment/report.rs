@@ -18,7 +18,7 @@ use super::{CONFIGURATIONS, Configuration, RunSpec, runs_dir};
 use crate::optimize::simulator;
 use crate::trial::Offset;
 use crate::{Measure, ObjectKind};
-use ubo::wire::TrialOrigin;
+use ubo_client::wire::TrialOrigin;
 
 /// Table 1 of the paper: (MC mean, MC std) at n = 160 per configuration (in
 /// [`CONFIGURATIONS`]' order) and object (glass, bottle, mug).
@@ -164,8 +164,8 @@ pub fn read_trace(path: &Path, spec: RunSpec) -> Result<RunTrace> {
         trace.collisions += usize::from(f[outcome] == "collision");
         let [dx, dy, dz] = point.map(|k| parse_opt(f[k]));
         let unit = sim.unit_from_offset(Offset::new(dx, dy, dz), dims);
-        let origin = TrialOrigin::parse(f[origin])
-            .with_context(|| format!("{}: origin {:?}", path.display(), f[origin]))?;
+        let origin: TrialOrigin = crate::optimize::wire_enum(f[origin])
+            .map_err(|e| anyhow::anyhow!("{}: origin {:?}: {e}", path.display(), f[origin]))?;
         trials.push((unit, origin));
         let v: Vec<f64> = inc.iter().map(|&c| parse_opt(f[c])).collect();
         trace.incumbent = v

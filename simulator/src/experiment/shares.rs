@@ -4,7 +4,7 @@
 //! minute of a real arm; these shares keep that visible.
 
 use serde::Serialize;
-use ubo::wire::TrialOrigin;
+use ubo_client::wire::TrialOrigin;
 
 /// "Near repeat": within this unit-cube distance of an earlier trial of the run.
 pub const NEAR: f64 = 0.01;

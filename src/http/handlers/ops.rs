@@ -6,8 +6,8 @@ use axum::response::IntoResponse;
 
 use crate::wire::Health;
 
-use super::AppState;
-use super::error::ApiError;
+use super::super::AppState;
+use super::super::error::ApiError;
 
 /// Liveness and readiness: the database answers.
 #[utoipa::path(
@@ -15,7 +15,7 @@ use super::error::ApiError;
     responses((status = 200, description = "The server and its database are up", body = Health))
 )]
 pub async fn healthz(State(state): State<AppState>) -> Result<axum::Json<Health>, ApiError> {
-    state.db.ping().await?;
+    state.service.db().ping().await?;
     Ok(axum::Json(Health {
         status: "ok".to_owned(),
     }))
@@ -28,7 +28,7 @@ pub async fn healthz(State(state): State<AppState>) -> Result<axum::Json<Health>
                body = String, content_type = "text/plain; version=0.0.4"))
 )]
 pub async fn metrics(State(state): State<AppState>) -> Result<impl IntoResponse, ApiError> {
-    let trials = state.db.trials_by_state().await?;
+    let trials = state.service.db().trials_by_state().await?;
     Ok((
         [(
             header::CONTENT_TYPE,
@@ -46,6 +46,6 @@ pub async fn metrics(State(state): State<AppState>) -> Result<impl IntoResponse,
 pub async fn openapi() -> impl IntoResponse {
     (
         [(header::CONTENT_TYPE, "application/json")],
-        super::openapi::document_json(),
+        super::super::openapi::document_json(),
     )
 }

@@ -2,11 +2,12 @@
 
 use axum::extract::State;
 
-use crate::wire::{Best, Id, PredictRequest, PredictResponse};
+use crate::study::Id;
+use crate::wire::{Best, PredictRequest, PredictResponse};
 
-use super::error::ApiError;
-use super::extract::{Json, Path};
-use super::{AppState, service};
+use super::super::AppState;
+use super::super::error::ApiError;
+use super::super::extract::{Json, Path};
 
 /// Both incumbents: the best observed target (BO's answer) and the observed point with the best
 /// unscented outcome u(x) (UBO's answer), in the user's units.
@@ -20,7 +21,8 @@ pub async fn best(
     State(state): State<AppState>,
     Path(study_id): Path<Id>,
 ) -> Result<axum::Json<Best>, ApiError> {
-    service::best(&state, study_id).await.map(axum::Json)
+    let best = state.service.best(study_id).await?;
+    Ok(axum::Json(Best::from(&best)))
 }
 
 /// The model's mean, standard deviation, EI and UEI at given points (for debugging).
@@ -39,7 +41,6 @@ pub async fn predict(
     Path(study_id): Path<Id>,
     Json(request): Json<PredictRequest>,
 ) -> Result<axum::Json<PredictResponse>, ApiError> {
-    service::predict(&state, study_id, request)
-        .await
-        .map(axum::Json)
+    let predictions = state.service.predict(study_id, request.points).await?;
+    Ok(axum::Json(predictions.into()))
 }

@@ -5,10 +5,10 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use super::engine::{AskContext, Engine, Observation};
-use super::settings::{EngineSettings, Strategy};
 use crate::math::design::latin_hypercube;
 use crate::math::seeded_rng;
+use crate::study::engine::{AskContext, Engine, Observation};
+use crate::study::settings::{EngineSettings, Hyperparameters, Strategy};
 
 /// Options of the engine benchmark.
 #[derive(Debug, Clone, clap::Args)]
@@ -19,18 +19,17 @@ pub struct EngineBenchArgs {
     /// Timed suggestions per size.
     #[arg(long, default_value_t = 15)]
     pub repeats: usize,
-    /// Strategy to time.
-    #[arg(long, value_enum, default_value_t = BenchStrategy::Ubo)]
-    pub strategy: BenchStrategy,
+    /// Strategy to time: ubo or bo.
+    #[arg(long, default_value = "ubo", value_parser = parse_strategy)]
+    pub strategy: Strategy,
     /// Also write the results as JSON to this file.
     #[arg(long)]
     pub json: Option<std::path::PathBuf>,
 }
 
-#[derive(Debug, Clone, Copy, clap::ValueEnum)]
-pub enum BenchStrategy {
-    Ubo,
-    Bo,
+fn parse_strategy(s: &str) -> Result<Strategy, String> {
+    serde_json::from_value(serde_json::Value::String(s.to_owned()))
+        .map_err(|_| format!("{s:?}: ubo or bo"))
 }
 
 /// The timing of one data size.
@@ -91,10 +90,7 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 /// every particle's chain on the new data and maximises the acquisition.
 pub fn run(args: &EngineBenchArgs) -> EngineBenchReport {
     let dims = 3;
-    let strategy = match args.strategy {
-        BenchStrategy::Ubo => Strategy::Ubo,
-        BenchStrategy::Bo => Strategy::Bo,
-    };
+    let strategy = args.strategy;
     let settings = EngineSettings::defaults(dims, strategy, 0);
     let max_n = args.sizes.iter().copied().max().unwrap_or(0);
     let observations: Vec<Observation> = latin_hypercube(max_n, dims, &mut seeded_rng(&[2024]))
@@ -105,7 +101,7 @@ pub fn run(args: &EngineBenchArgs) -> EngineBenchReport {
         })
         .collect();
     let (particles, sweeps) = match &settings.hyperparameters {
-        super::settings::Hyperparameters::Mcmc {
+        Hyperparameters::Mcmc {
             particles, sweeps, ..
         } => (*particles, *sweeps),
         _ => (1, 0),
@@ -113,7 +109,8 @@ pub fn run(args: &EngineBenchArgs) -> EngineBenchReport {
     let mut results = Vec::new();
     for &n in &args.sizes {
         let mut warm = Engine::new(dims, settings.clone()).expect("valid settings");
-        warm.incumbents(&observations[..n - 1]);
+        warm.incumbents(&observations[..n - 1])
+            .expect("the bench's data fit");
         let chain = warm.chain_state().cloned();
         let mut times = Vec::with_capacity(args.repeats);
         for r in 0..args.repeats {
@@ -121,13 +118,8 @@ pub fn run(args: &EngineBenchArgs) -> EngineBenchReport {
             s.seed = r as u64;
             let mut engine = Engine::restore(dims, s, chain.clone()).expect("valid settings");
             let start = Instant::now();
-            let context = AskContext {
-                asked: ASKED_PAST_DESIGN,
-                observations: &observations[..n],
-                pending: &[],
-                jump: false,
-            };
-            let suggestion = engine.suggest(&context, 1);
+            let context = AskContext::new(ASKED_PAST_DESIGN, &observations[..n], &[]);
+            let suggestion = engine.suggest(&context, 1).expect("a suggestion");
             times.push(start.elapsed().as_secs_f64() * 1e3);
             assert_eq!(suggestion.len(), 1);
         }

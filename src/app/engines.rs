@@ -1,27 +1,27 @@
-//! The in-memory engines, one per study, each behind its own async mutex: the engine calls of
-//! one study run one at a time (so asks are serialised), other studies proceed in parallel.
+//! The engine pool: the in-memory engines, one per study, each behind its own async mutex. The
+//! engine calls of one study run one at a time (so asks are serialised), other studies proceed
+//! in parallel; the least recently used idle engines are dropped beyond a capacity.
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use crate::storage::{Db, StudyRecord};
-use crate::study::Engine;
-use crate::study::engine::ChainState;
-use crate::wire::Id;
+use crate::study::engine::{ChainState, EngineError};
+use crate::study::{Engine, Id};
 
-use super::error::ApiError;
-use super::model_cache::{ModelCache, ModelData};
+use super::error::AppError;
+use super::observations::{ObservationLog, StudyData};
 
-/// The engine of one study and its model data; built from the database (settings, saved chain,
-/// trials) on first use, and dropped again if an engine call fails, so that the next call
-/// starts from stored state.
+/// The engine of one study and its observation log; built from the database (settings, saved
+/// chain, trials) on first use, and dropped again if an engine call fails, so that the next
+/// call starts from stored state.
 #[derive(Default)]
 pub struct EngineSlot {
     /// The study's definition; it never changes, except for the chain, which the engine holds.
     study: Option<Arc<StudyRecord>>,
     engine: Option<Engine>,
-    model: ModelCache,
+    log: ObservationLog,
     /// Set when the study is deleted, for callers that were waiting for the slot.
     deleted: bool,
 }
@@ -35,12 +35,12 @@ pub struct EngineRun<R> {
 }
 
 impl EngineSlot {
-    /// Drops the engine and the model data, so that the next call rebuilds them from the
+    /// Drops the engine and the observation log, so that the next call rebuilds them from the
     /// database.
     pub fn reset(&mut self) {
         self.study = None;
         self.engine = None;
-        self.model = ModelCache::default();
+        self.log = ObservationLog::default();
     }
 
     /// Marks the study deleted: later calls through this slot find no study.
@@ -50,42 +50,39 @@ impl EngineSlot {
     }
 
     /// The study's definition, read from the database on first use.
-    pub async fn study(&mut self, db: &Db, id: Id) -> Result<Arc<StudyRecord>, ApiError> {
+    pub async fn study(&mut self, db: &Db, id: Id) -> Result<Arc<StudyRecord>, AppError> {
         if self.deleted {
-            return Err(ApiError::StudyNotFound(id));
+            return Err(AppError::StudyNotFound(id));
         }
         if let Some(study) = &self.study {
             return Ok(study.clone());
         }
-        let study = Arc::new(db.study(id).await?.ok_or(ApiError::StudyNotFound(id))?);
+        let study = Arc::new(db.study(id).await?.ok_or(AppError::StudyNotFound(id))?);
         self.study = Some(study.clone());
         Ok(study)
     }
 
-    /// The study's model data, brought up to date from the database.
-    pub async fn model(&mut self, db: &Db, study: &StudyRecord) -> Result<&ModelCache, ApiError> {
-        if let Err(e) = self.model.refresh(db, study).await {
+    /// The study's observation log, brought up to date from the database.
+    pub async fn log(&mut self, db: &Db, study: &StudyRecord) -> Result<&ObservationLog, AppError> {
+        if let Err(e) = self.log.refresh(db, study).await {
             self.reset();
             return Err(e.into());
         }
-        Ok(&self.model)
+        Ok(&self.log)
     }
 
-    /// [`Self::model`]'s data, ready for the engine.
-    pub async fn model_data(
-        &mut self,
-        db: &Db,
-        study: &StudyRecord,
-    ) -> Result<ModelData, ApiError> {
-        Ok(self.model(db, study).await?.data(&study.settings))
+    /// [`Self::log`]'s data, ready for the engine.
+    pub async fn data(&mut self, db: &Db, study: &StudyRecord) -> Result<StudyData, AppError> {
+        Ok(self.log(db, study).await?.data(&study.settings))
     }
 
-    /// Runs `call` on the study's engine on the blocking thread pool.
+    /// Runs `call` on the study's engine on the blocking thread pool. A failed call (an error or
+    /// a panic) drops the engine, so that the next call rebuilds it from stored state.
     pub async fn run<R: Send + 'static>(
         &mut self,
         study: &StudyRecord,
-        call: impl FnOnce(&mut Engine) -> R + Send + 'static,
-    ) -> Result<EngineRun<R>, ApiError> {
+        call: impl FnOnce(&mut Engine) -> Result<R, EngineError> + Send + 'static,
+    ) -> Result<EngineRun<R>, AppError> {
         let mut engine = match self.engine.take() {
             Some(engine) => engine,
             None => Engine::restore(
@@ -93,20 +90,28 @@ impl EngineSlot {
                 study.settings.clone(),
                 study.chain.clone(),
             )
-            .map_err(|e| ApiError::Engine(format!("stored settings are invalid: {e}")))?,
+            .map_err(EngineError::Settings)?,
         };
         let before = engine.chain_state().cloned();
-        let (engine, value, elapsed) = tokio::task::spawn_blocking(move || {
+        let joined = tokio::task::spawn_blocking(move || {
             let start = Instant::now();
             let value = call(&mut engine);
             (engine, value, start.elapsed())
         })
-        .await
-        .map_err(|e| {
-            tracing::error!(study = study.id, error = %e, "engine call failed");
-            self.reset();
-            ApiError::Engine(panic_message(e))
-        })?;
+        .await;
+        let (engine, value, elapsed) = match joined {
+            Ok((engine, Ok(value), elapsed)) => (engine, value, elapsed),
+            Ok((_, Err(e), _)) => {
+                tracing::error!(study = study.id, error = %e, "engine call failed");
+                self.reset();
+                return Err(e.into());
+            }
+            Err(e) => {
+                tracing::error!(study = study.id, error = %e, "engine call panicked");
+                self.reset();
+                return Err(EngineError::Panicked(panic_message(e)).into());
+            }
+        };
         let after = engine.chain_state().cloned();
         self.engine = Some(engine);
         Ok(EngineRun {
@@ -131,10 +136,10 @@ fn panic_message(error: tokio::task::JoinError) -> String {
 /// How many studies keep their engine in memory; beyond this the least recently used idle ones
 /// are dropped (a dropped engine is rebuilt from the database, saved chain included, so its
 /// suggestions do not change). One engine at n = 160 with 10 particles holds about 2.5 MB.
-pub const ENGINE_CACHE_CAPACITY: usize = 128;
+pub const ENGINE_POOL_CAPACITY: usize = 128;
 
 /// The engine slots of the studies used recently.
-pub struct EngineCache {
+pub struct EnginePool {
     slots: Mutex<Slots>,
     capacity: usize,
 }
@@ -146,13 +151,13 @@ struct Slots {
     tick: u64,
 }
 
-impl Default for EngineCache {
+impl Default for EnginePool {
     fn default() -> Self {
-        Self::with_capacity(ENGINE_CACHE_CAPACITY)
+        Self::with_capacity(ENGINE_POOL_CAPACITY)
     }
 }
 
-impl EngineCache {
+impl EnginePool {
     /// A cache keeping at most `capacity` idle engines.
     pub fn with_capacity(capacity: usize) -> Self {
         Self {
@@ -218,7 +223,7 @@ mod tests {
 
     #[test]
     fn least_recently_used_idle_slots_are_dropped() {
-        let cache = EngineCache::with_capacity(2);
+        let cache = EnginePool::with_capacity(2);
         let held = cache.slot(1);
         drop(cache.slot(2));
         drop(cache.slot(3)); // 3 slots > 2: the oldest idle one (2) goes, 1 is held

@@ -6,14 +6,14 @@ use axum::extract::State;
 use axum::http::{HeaderMap, HeaderValue, StatusCode};
 use axum::response::IntoResponse;
 
-use crate::storage::{StudyRecord, TellResult};
+use crate::study::Id;
 use crate::wire::{
-    self, AskRequest, AskResponse, Id, ImportRequest, Page, TellRequest, Trial, TrialQuery,
+    self, AskRequest, AskResponse, ImportRequest, Page, TellRequest, Trial, TrialQuery,
 };
 
-use super::error::ApiError;
-use super::extract::{Json, Path, Query};
-use super::{AppState, convert, paging, service};
+use super::super::error::ApiError;
+use super::super::extract::{Json, Path, Query};
+use super::super::{AppState, convert, paging};
 
 /// Ask for new trials.
 ///
@@ -37,7 +37,10 @@ pub async fn ask(
     Json(request): Json<AskRequest>,
 ) -> Result<impl IntoResponse, ApiError> {
     let start = Instant::now();
-    let asked = service::ask(&state, study_id, request).await?;
+    let asked = state
+        .service
+        .ask(study_id, request.count, request.client_id)
+        .await?;
     let mut headers = HeaderMap::new();
     if let Some(engine) = asked.engine_time {
         state.metrics.engine.observe(engine);
@@ -47,15 +50,15 @@ pub async fn ask(
         }
     }
     state.metrics.ask.observe(start.elapsed());
-    Ok((headers, axum::Json(asked.response)))
-}
-
-async fn load_study(state: &AppState, study_id: Id) -> Result<StudyRecord, ApiError> {
-    state
-        .db
-        .study(study_id)
-        .await?
-        .ok_or(ApiError::StudyNotFound(study_id))
+    let response = AskResponse {
+        trials: asked
+            .trials
+            .iter()
+            .map(|t| convert::untold_trial(&asked.study, t))
+            .collect(),
+        resumed: asked.resumed,
+    };
+    Ok((headers, axum::Json(response)))
 }
 
 /// Tell the outcome of a trial.
@@ -78,23 +81,11 @@ pub async fn tell(
     Path((study_id, trial_id)): Path<(Id, Id)>,
     Json(request): Json<TellRequest>,
 ) -> Result<axum::Json<Trial>, ApiError> {
-    let outcome = convert::outcome(request.outcome, "/outcome")?;
-    let study = load_study(&state, study_id).await?;
-    let trial = match state.db.tell(study_id, trial_id, &outcome).await? {
-        TellResult::Told(trial) => trial,
-        TellResult::AlreadyFinished(trial) if trial.outcome.as_ref() == Some(&outcome) => trial,
-        TellResult::AlreadyFinished(trial) => {
-            let stored = trial
-                .outcome
-                .as_ref()
-                .map(|o| serde_json::to_string(&convert::outcome_to_wire(o)).unwrap_or_default())
-                .unwrap_or_default();
-            return Err(ApiError::OutcomeConflict { trial_id, stored });
-        }
-        TellResult::NotFound => return Err(ApiError::TrialNotFound { study_id, trial_id }),
-    };
-    let qualities = state.db.quality_range(study_id).await?;
-    Ok(axum::Json(convert::trial(&trial, &study, &qualities)))
+    let (study, view) = state
+        .service
+        .tell(study_id, trial_id, request.outcome.into())
+        .await?;
+    Ok(axum::Json(convert::trial(&study, &view)))
 }
 
 /// Tell without ask: add a finished trial at given parameters, for example an earlier
@@ -110,14 +101,13 @@ pub async fn import(
     Path(study_id): Path<Id>,
     Json(request): Json<ImportRequest>,
 ) -> Result<(StatusCode, axum::Json<Trial>), ApiError> {
-    let study = load_study(&state, study_id).await?;
-    let point = convert::unit_point(&study.space, &request.parameters, "/parameters")?;
-    let outcome = convert::outcome(request.outcome, "/outcome")?;
-    let trial = state.db.import(study_id, &point, &outcome).await?;
-    let qualities = state.db.quality_range(study_id).await?;
+    let (study, view) = state
+        .service
+        .import(study_id, &request.parameters, request.outcome.into())
+        .await?;
     Ok((
         StatusCode::CREATED,
-        axum::Json(convert::trial(&trial, &study, &qualities)),
+        axum::Json(convert::trial(&study, &view)),
     ))
 }
 
@@ -133,17 +123,12 @@ pub async fn list(
     Query(query): Query<TrialQuery>,
 ) -> Result<axum::Json<Page<Trial>>, ApiError> {
     let (limit, offset) = paging::resolve(query.limit, query.offset)?;
-    let study = load_study(&state, study_id).await?;
-    let (trials, total) = state
-        .db
-        .trials(study_id, query.state, limit, offset)
+    let (study, views, total) = state
+        .service
+        .trials(study_id, query.state.map(Into::into), limit, offset)
         .await?;
-    let qualities = state.db.quality_range(study_id).await?;
     Ok(axum::Json(Page {
-        items: trials
-            .iter()
-            .map(|t| convert::trial(t, &study, &qualities))
-            .collect(),
+        items: views.iter().map(|v| convert::trial(&study, v)).collect(),
         total,
         offset,
         limit,
@@ -161,12 +146,6 @@ pub async fn get(
     State(state): State<AppState>,
     Path((study_id, trial_id)): Path<(Id, Id)>,
 ) -> Result<axum::Json<Trial>, ApiError> {
-    let study = load_study(&state, study_id).await?;
-    let trial = state
-        .db
-        .trial(study_id, trial_id)
-        .await?
-        .ok_or(ApiError::TrialNotFound { study_id, trial_id })?;
-    let qualities = state.db.quality_range(study_id).await?;
-    Ok(axum::Json(convert::trial(&trial, &study, &qualities)))
+    let (study, view) = state.service.trial(study_id, trial_id).await?;
+    Ok(axum::Json(convert::trial(&study, &view)))
 }

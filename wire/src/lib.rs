@@ -1,7 +1,7 @@
-//! The public request and response types of the REST API under `/v1`.
+//! The public request and response types of the ubo REST API under `/v1`.
 //!
-//! Self-contained: a client (the simulator, a test, another language via `openapi/openapi.json`)
-//! needs nothing else. Parameter values are in the user's units and keyed by parameter name;
+//! Self-contained: a client (the `ubo-client` crate, the simulator, another language via
+//! `openapi/openapi.json`) needs nothing else. Parameter values are in the user's units and keyed by parameter name;
 //! `unit` fields are the same point in the unit cube, in the study's parameter order.
 
 use std::collections::BTreeMap;
@@ -28,11 +28,10 @@ pub struct ParameterSpec {
 }
 
 /// Which acquisition function and incumbent a study uses.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Strategy {
     /// Unscented expected improvement and the unscented incumbent.
-    #[default]
     Ubo,
     /// Plain expected improvement and the best observed value.
     Bo,
@@ -47,11 +46,10 @@ pub enum InputNoise {
 }
 
 /// How large a collision's penalty is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum PenaltyScale {
     /// Scaled by the qualities seen: q_min - (q_max - q_min) (1 - exp(-lambda n)).
-    #[default]
     Qualities,
     /// The paper's absolute form: -(1 - exp(-lambda n)).
     Absolute,
@@ -61,44 +59,28 @@ pub enum PenaltyScale {
 /// q_min - (q_max - q_min) (1 - exp(-lambda n)) (scaled by the range of the qualities seen,
 /// the default), or as the paper's -(1 - exp(-lambda n)) (`scale: absolute`), or as 0 when
 /// disabled.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CollisionPenalty {
-    #[serde(default = "default_true")]
-    pub enabled: bool,
-    #[serde(default = "default_lambda")]
-    pub lambda: f64,
-    #[serde(default)]
-    pub scale: PenaltyScale,
-}
-
-impl Default for CollisionPenalty {
-    fn default() -> Self {
-        Self {
-            enabled: true,
-            lambda: default_lambda(),
-            scale: PenaltyScale::default(),
-        }
-    }
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = bool)]
+    pub enabled: Option<bool>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = f64)]
+    pub lambda: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = PenaltyScale)]
+    pub scale: Option<PenaltyScale>,
 }
 
 /// Where the sigma points of a candidate near the box boundary lie.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum SigmaPointBounds {
     /// Free to leave the box (the method authors' code); the model extrapolates there.
-    #[default]
     Unclipped,
     /// Clamped into the box, onto the face they cross.
     Clipped,
-}
-
-fn default_true() -> bool {
-    true
-}
-
-fn default_lambda() -> f64 {
-    0.1
 }
 
 /// How the Gaussian process's kernel hyperparameters are chosen.
@@ -131,8 +113,9 @@ pub struct StudyCreate {
     pub name: String,
     /// 1 to 16 parameters; point coordinates follow this order.
     pub parameters: Vec<ParameterSpec>,
-    #[serde(default)]
-    pub strategy: Strategy,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Strategy)]
+    pub strategy: Option<Strategy>,
     /// Default (paper) 0.03 for every parameter.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub input_noise: Option<InputNoise>,
@@ -181,7 +164,7 @@ impl StudyCreate {
         Self {
             name: name.into(),
             parameters,
-            strategy: Strategy::default(),
+            strategy: None,
             input_noise: None,
             sigma_point_k: None,
             sigma_points: None,
@@ -259,28 +242,6 @@ pub enum TrialState {
     Abandoned,
 }
 
-impl TrialState {
-    pub const ALL: [TrialState; 4] = [
-        TrialState::Pending,
-        TrialState::Completed,
-        TrialState::Failed,
-        TrialState::Abandoned,
-    ];
-
-    pub fn as_str(self) -> &'static str {
-        match self {
-            TrialState::Pending => "pending",
-            TrialState::Completed => "completed",
-            TrialState::Failed => "failed",
-            TrialState::Abandoned => "abandoned",
-        }
-    }
-
-    pub fn parse(s: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|state| state.as_str() == s)
-    }
-}
-
 /// Where a trial's point came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "snake_case")]
@@ -296,28 +257,6 @@ pub enum TrialOrigin {
     Imported,
 }
 
-impl TrialOrigin {
-    pub const ALL: [TrialOrigin; 4] = [
-        TrialOrigin::InitialDesign,
-        TrialOrigin::Acquisition,
-        TrialOrigin::Random,
-        TrialOrigin::Imported,
-    ];
-
-    pub fn as_str(self) -> &'static str {
-        match self {
-            TrialOrigin::InitialDesign => "initial_design",
-            TrialOrigin::Acquisition => "acquisition",
-            TrialOrigin::Random => "random",
-            TrialOrigin::Imported => "imported",
-        }
-    }
-
-    pub fn parse(s: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|origin| origin.as_str() == s)
-    }
-}
-
 /// The observed result of a trial.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
@@ -330,17 +269,6 @@ pub enum Outcome {
     Failed { reason: String },
     /// Given up for reasons unrelated to the parameters; never modelled.
     Abandoned,
-}
-
-impl Outcome {
-    /// The state a trial with this outcome is in.
-    pub fn state(&self) -> TrialState {
-        match self {
-            Outcome::Quality { .. } | Outcome::Collision { .. } => TrialState::Completed,
-            Outcome::Failed { .. } => TrialState::Failed,
-            Outcome::Abandoned => TrialState::Abandoned,
-        }
-    }
 }
 
 /// One evaluation of the objective.

@@ -13,11 +13,13 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 use tokio::net::TcpListener;
+use ubo_client::Client;
 
-use crate::storage::{AskedTrial, Db, Durability};
-use crate::wire::{self, Id, TrialOrigin};
-
-use super::{AppState, router};
+use crate::cli::DurabilityArg;
+use crate::http::{AppState, router};
+use crate::storage::{AskedTrial, Db};
+use crate::study::TrialOrigin;
+use crate::wire;
 
 /// Options of the HTTP benchmark.
 #[derive(Debug, Clone, clap::Args)]
@@ -34,8 +36,8 @@ pub struct HttpBenchArgs {
     /// Asks to time (after one untimed warm-up ask, which runs the MCMC burn-in).
     #[arg(long, default_value_t = 20)]
     pub asks: usize,
-    #[arg(long, value_enum, default_value_t = Durability::Process)]
-    pub durability: Durability,
+    #[arg(long, value_enum, default_value_t = DurabilityArg::Process)]
+    pub durability: DurabilityArg,
     /// Also write the JSON report to this file.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -101,7 +103,7 @@ async fn run_in(
     args: &HttpBenchArgs,
     db_path: &std::path::Path,
 ) -> anyhow::Result<HttpBenchReport> {
-    let db = Db::open(db_path, args.durability).await?;
+    let db = Db::open(db_path, args.durability.into()).await?;
     let listener = TcpListener::bind("127.0.0.1:0").await?;
     let base = format!("http://{}", listener.local_addr()?);
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
@@ -112,9 +114,9 @@ async fn run_in(
             })
             .into_future(),
     );
-    let client = reqwest::Client::new();
-    let (tells_per_second, tell_latency) = bench_tells(args, &db, &client, &base).await?;
-    let (round_trip, engine) = bench_asks(args, &client, &base).await?;
+    let client = Client::new(base)?;
+    let (tells_per_second, tell_latency) = bench_tells(args, &db, &client).await?;
+    let (round_trip, engine) = bench_asks(args, &client).await?;
     let added: Vec<Duration> = round_trip
         .iter()
         .zip(&engine)
@@ -139,7 +141,7 @@ async fn run_in(
 
 fn study_request(name: &str, dims: usize, initial_design: u32) -> wire::StudyCreate {
     wire::StudyCreate {
-        strategy: wire::Strategy::Ubo,
+        strategy: Some(wire::Strategy::Ubo),
         initial_design: Some(initial_design),
         seed: Some(1),
         ..wire::StudyCreate::new(
@@ -153,24 +155,6 @@ fn study_request(name: &str, dims: usize, initial_design: u32) -> wire::StudyCre
                 .collect(),
         )
     }
-}
-
-async fn create_study(
-    client: &reqwest::Client,
-    base: &str,
-    request: &wire::StudyCreate,
-) -> anyhow::Result<wire::Study> {
-    let response = client
-        .post(format!("{base}/v1/studies"))
-        .json(request)
-        .send()
-        .await?;
-    anyhow::ensure!(
-        response.status().is_success(),
-        "create study: {}",
-        response.text().await?
-    );
-    Ok(response.json().await?)
 }
 
 /// A smooth test function on [0, 1]^d.
@@ -197,10 +181,11 @@ fn point(i: usize, dims: usize) -> Vec<f64> {
 async fn bench_tells(
     args: &HttpBenchArgs,
     db: &Db,
-    client: &reqwest::Client,
-    base: &str,
+    client: &Client,
 ) -> anyhow::Result<(f64, Vec<Duration>)> {
-    let study = create_study(client, base, &study_request("bench-tell", 3, 20)).await?;
+    let study = client
+        .create_study(&study_request("bench-tell", 3, 20))
+        .await?;
     let pending: Vec<AskedTrial> = (0..args.tells)
         .map(|i| AskedTrial {
             origin: TrialOrigin::Acquisition,
@@ -219,7 +204,6 @@ async fn bench_tells(
     let workers: Vec<_> = (0..args.clients)
         .map(|_| {
             let (client, ids, next) = (client.clone(), ids.clone(), next.clone());
-            let url = format!("{base}/v1/studies/{}/trials", study.id);
             tokio::spawn(async move {
                 let mut latencies = Vec::new();
                 loop {
@@ -227,21 +211,10 @@ async fn bench_tells(
                     let Some(&(trial, value)) = ids.get(i) else {
                         return anyhow::Ok(latencies);
                     };
-                    let body = wire::TellRequest {
-                        outcome: wire::Outcome::Quality { value },
-                    };
                     let sent = Instant::now();
-                    let response = client
-                        .post(format!("{url}/{trial}/tell"))
-                        .json(&body)
-                        .send()
+                    client
+                        .tell(study.id, trial, wire::Outcome::Quality { value })
                         .await?;
-                    anyhow::ensure!(
-                        response.status().is_success(),
-                        "tell: {}",
-                        response.status()
-                    );
-                    response.bytes().await?;
                     latencies.push(sent.elapsed());
                 }
             })
@@ -257,10 +230,11 @@ async fn bench_tells(
 
 async fn bench_asks(
     args: &HttpBenchArgs,
-    client: &reqwest::Client,
-    base: &str,
+    client: &Client,
 ) -> anyhow::Result<(Vec<Duration>, Vec<Duration>)> {
-    let study = create_study(client, base, &study_request("bench-ask", 3, 0)).await?;
+    let study = client
+        .create_study(&study_request("bench-ask", 3, 0))
+        .await?;
     for i in 0..args.observations {
         let x = point(i, 3);
         let request = wire::ImportRequest {
@@ -269,74 +243,28 @@ async fn bench_asks(
                 value: objective(&x),
             },
         };
-        let response = client
-            .post(format!("{base}/v1/studies/{}/trials", study.id))
-            .json(&request)
-            .send()
-            .await?;
-        anyhow::ensure!(
-            response.status().is_success(),
-            "import: {}",
-            response.text().await?
-        );
+        client.import(study.id, &request).await?;
     }
     let mut round_trips = Vec::with_capacity(args.asks);
     let mut engine = Vec::with_capacity(args.asks);
     for i in 0..=args.asks {
         let sent = Instant::now();
-        let response = client
-            .post(format!("{base}/v1/studies/{}/ask", study.id))
-            .json(&wire::AskRequest::default())
-            .send()
+        let (asked, engine_time) = client
+            .ask_timed(study.id, &wire::AskRequest::default())
             .await?;
-        let engine_time = server_timing(&response);
-        anyhow::ensure!(
-            response.status().is_success(),
-            "ask: {}",
-            response.text().await?
-        );
-        let asked: wire::AskResponse = response.json().await?;
         let round_trip = sent.elapsed();
         if i > 0 {
             round_trips.push(round_trip);
             engine.push(engine_time.unwrap_or_default());
         }
-        abandon(client, base, study.id, &asked).await?;
+        // Abandoned, so that every ask sees the same data.
+        for trial in &asked.trials {
+            client
+                .tell(study.id, trial.id, wire::Outcome::Abandoned)
+                .await?;
+        }
     }
     Ok((round_trips, engine))
-}
-
-/// The engine's time from a `Server-Timing: engine;dur=<ms>` header.
-fn server_timing(response: &reqwest::Response) -> Option<Duration> {
-    let value = response.headers().get("server-timing")?.to_str().ok()?;
-    let ms: f64 = value.split("dur=").nth(1)?.parse().ok()?;
-    Some(Duration::from_secs_f64(ms / 1e3))
-}
-
-async fn abandon(
-    client: &reqwest::Client,
-    base: &str,
-    study: Id,
-    asked: &wire::AskResponse,
-) -> anyhow::Result<()> {
-    for trial in &asked.trials {
-        let response = client
-            .post(format!(
-                "{base}/v1/studies/{study}/trials/{}/tell",
-                trial.id
-            ))
-            .json(&wire::TellRequest {
-                outcome: wire::Outcome::Abandoned,
-            })
-            .send()
-            .await?;
-        anyhow::ensure!(
-            response.status().is_success(),
-            "abandon: {}",
-            response.status()
-        );
-    }
-    Ok(())
 }
 
 fn print_table(r: &HttpBenchReport) {

@@ -4,14 +4,13 @@ use axum::extract::State;
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::IntoResponse;
 
-use crate::storage::{StudyRecord, TrialCounts};
-use crate::wire::{self, Id, Page, Progress, Study, StudyCreate};
+use crate::study::Id;
+use crate::wire::{self, Page, Progress, Study, StudyCreate};
 
-use super::AppState;
-use super::convert;
-use super::error::ApiError;
-use super::extract::{Json, Path, Query};
-use super::paging;
+use super::super::AppState;
+use super::super::error::ApiError;
+use super::super::extract::{Json, Path, Query};
+use super::super::paging;
 
 /// Create a study.
 #[utoipa::path(
@@ -24,19 +23,12 @@ pub async fn create(
     State(state): State<AppState>,
     Json(request): Json<StudyCreate>,
 ) -> Result<impl IntoResponse, ApiError> {
-    let new = convert::new_study(request)?;
-    let record = state.db.create_study(&new).await?;
-    let counts = crate::storage::TrialCounts::default();
+    let view = state.service.create(request.into()).await?;
     let mut headers = HeaderMap::new();
-    if let Ok(location) = HeaderValue::from_str(&format!("/v1/studies/{}", record.id)) {
+    if let Ok(location) = HeaderValue::from_str(&format!("/v1/studies/{}", view.study.id)) {
         headers.insert(header::LOCATION, location);
     }
-    tracing::info!(study = record.id, name = %record.name, "study created");
-    Ok((
-        StatusCode::CREATED,
-        headers,
-        axum::Json(convert::study(&record, &counts)),
-    ))
+    Ok((StatusCode::CREATED, headers, axum::Json(Study::from(&view))))
 }
 
 /// List studies in creation order.
@@ -50,12 +42,9 @@ pub async fn list(
     Query(query): Query<wire::PageQuery>,
 ) -> Result<axum::Json<Page<Study>>, ApiError> {
     let (limit, offset) = paging::resolve(query.limit, query.offset)?;
-    let (records, total) = state.db.studies(limit, offset).await?;
+    let (views, total) = state.service.studies(limit, offset).await?;
     Ok(axum::Json(Page {
-        items: records
-            .iter()
-            .map(|(study, counts)| convert::study(study, counts))
-            .collect(),
+        items: views.iter().map(Study::from).collect(),
         total,
         offset,
         limit,
@@ -72,8 +61,8 @@ pub async fn get(
     State(state): State<AppState>,
     Path(study_id): Path<Id>,
 ) -> Result<axum::Json<Study>, ApiError> {
-    let (record, counts) = study_and_counts(&state, study_id).await?;
-    Ok(axum::Json(convert::study(&record, &counts)))
+    let view = state.service.study_view(study_id).await?;
+    Ok(axum::Json(Study::from(&view)))
 }
 
 /// A study's progress: trials by state and budget left.
@@ -86,8 +75,8 @@ pub async fn progress(
     State(state): State<AppState>,
     Path(study_id): Path<Id>,
 ) -> Result<axum::Json<Progress>, ApiError> {
-    let (record, counts) = study_and_counts(&state, study_id).await?;
-    Ok(axum::Json(convert::progress(&record, &counts)))
+    let view = state.service.study_view(study_id).await?;
+    Ok(axum::Json(Progress::from(&view)))
 }
 
 /// Delete a study and all its trials.
@@ -100,28 +89,6 @@ pub async fn delete(
     State(state): State<AppState>,
     Path(study_id): Path<Id>,
 ) -> Result<StatusCode, ApiError> {
-    let slot = state.engines.slot(study_id);
-    let mut slot = slot.lock().await;
-    let deleted = state.db.delete_study(study_id).await?;
-    slot.mark_deleted();
-    state.engines.forget(study_id);
-    if !deleted {
-        return Err(ApiError::StudyNotFound(study_id));
-    }
-    tracing::info!(study = study_id, "study deleted");
+    state.service.delete(study_id).await?;
     Ok(StatusCode::NO_CONTENT)
-}
-
-/// A study and its trial counts, or 404.
-async fn study_and_counts(
-    state: &AppState,
-    study_id: Id,
-) -> Result<(StudyRecord, TrialCounts), ApiError> {
-    let record = state
-        .db
-        .study(study_id)
-        .await?
-        .ok_or(ApiError::StudyNotFound(study_id))?;
-    let counts = state.db.counts(study_id).await?;
-    Ok((record, counts))
 }

@@ -1,0 +1,382 @@
+//! A typed async client of the ubo REST API, on its wire types ([`wire`], re-exported).
+//!
+//! ```no_run
+//! # async fn demo() -> Result<(), ubo_client::Error> {
+//! use ubo_client::{Client, wire};
+//! let client = Client::new("http://127.0.0.1:8080")?;
+//! let study = client
+//!     .create_study(&wire::StudyCreate::new(
+//!         "grasp",
+//!         vec![wire::ParameterSpec { name: "dx".into(), low: -40.0, high: 40.0 }],
+//!     ))
+//!     .await?;
+//! let asked = client.ask(study.id, &wire::AskRequest::default()).await?;
+//! let trial = &asked.trials[0];
+//! client
+//!     .tell(study.id, trial.id, wire::Outcome::Quality { value: 0.42 })
+//!     .await?;
+//! # Ok(())
+//! # }
+//! ```
+//!
+//! Every failed call is an [`Error`]; a server's RFC 9457 problem body is decoded into
+//! [`Error::Problem`].
+
+use std::time::Duration;
+
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+pub use ubo_wire as wire;
+use wire::{
+    AskRequest, AskResponse, Best, Health, Id, ImportRequest, Outcome, Page, PageQuery,
+    PredictRequest, PredictResponse, Problem, Progress, Study, StudyCreate, TellRequest, Trial,
+    TrialQuery,
+};
+
+/// Why a call failed.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// The server answered with a problem body.
+    #[error("{method} {path}: {status}: {}", describe(.problem))]
+    Problem {
+        method: &'static str,
+        path: String,
+        status: u16,
+        problem: Box<Problem>,
+    },
+    /// The server answered with an error status and a body that is not a problem.
+    #[error("{method} {path}: {status}: {body}")]
+    Status {
+        method: &'static str,
+        path: String,
+        status: u16,
+        body: String,
+    },
+    /// A successful answer whose body is not what the API promises.
+    #[error("{method} {path}: unexpected body ({error}): {body}")]
+    Decode {
+        method: &'static str,
+        path: String,
+        error: String,
+        body: String,
+    },
+    /// The request did not get an answer (connection refused, timeout, ...).
+    #[error("{method} {path}: {source}")]
+    Transport {
+        method: &'static str,
+        path: String,
+        #[source]
+        source: reqwest::Error,
+    },
+}
+
+fn describe(p: &Problem) -> String {
+    let mut s = format!("{} ({})", p.detail, p.kind);
+    for e in &p.errors {
+        s.push_str(&format!("; {}: {}", e.pointer, e.detail));
+    }
+    s
+}
+
+impl Error {
+    /// The problem body, when the server sent one.
+    pub fn problem(&self) -> Option<&Problem> {
+        match self {
+            Error::Problem { problem, .. } => Some(problem),
+            _ => None,
+        }
+    }
+
+    /// The problem type's short name (the last segment of its `type` URI), e.g.
+    /// `budget-exhausted`.
+    pub fn kind(&self) -> Option<&str> {
+        self.problem()
+            .map(|p| p.kind.rsplit('/').next().unwrap_or(&p.kind))
+    }
+
+    /// The HTTP status, when the server answered.
+    pub fn status(&self) -> Option<u16> {
+        match self {
+            Error::Problem { status, .. } | Error::Status { status, .. } => Some(*status),
+            _ => None,
+        }
+    }
+}
+
+/// The result of a call.
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// A client of one server. Cheap to clone (connections are pooled and shared).
+#[derive(Debug, Clone)]
+pub struct Client {
+    http: reqwest::Client,
+    base: String,
+}
+
+/// How long a call may take by default: a model-based ask with MCMC hyperparameters can take
+/// a while on a loaded server.
+pub const DEFAULT_TIMEOUT: Duration = Duration::from_secs(600);
+
+impl Client {
+    /// A client of the server at `base` (scheme, host and port, e.g. `http://127.0.0.1:8080`).
+    pub fn new(base: impl Into<String>) -> Result<Self> {
+        Self::with_timeout(base, DEFAULT_TIMEOUT)
+    }
+
+    /// As [`Client::new`], with a timeout for every call.
+    pub fn with_timeout(base: impl Into<String>, timeout: Duration) -> Result<Self> {
+        let base: String = base.into();
+        let http = reqwest::Client::builder()
+            .timeout(timeout)
+            .build()
+            .map_err(|source| Error::Transport {
+                method: "-",
+                path: base.clone(),
+                source,
+            })?;
+        Ok(Self {
+            http,
+            base: base.trim_end_matches('/').to_owned(),
+        })
+    }
+
+    /// The base URL.
+    pub fn base(&self) -> &str {
+        &self.base
+    }
+
+    /// The full URL of an API path.
+    pub fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.base)
+    }
+
+    /// The underlying HTTP client, for requests this client has no method for.
+    pub fn http(&self) -> &reqwest::Client {
+        &self.http
+    }
+
+    /// `GET /healthz`.
+    pub async fn health(&self) -> Result<Health> {
+        self.get("/healthz").await
+    }
+
+    /// Waits until `/healthz` answers, for at most `timeout`.
+    pub async fn wait_healthy(&self, timeout: Duration) -> Result<()> {
+        let start = std::time::Instant::now();
+        loop {
+            match self.health().await {
+                Ok(_) => return Ok(()),
+                Err(e) if start.elapsed() > timeout => return Err(e),
+                Err(_) => tokio::time::sleep(Duration::from_millis(25)).await,
+            }
+        }
+    }
+
+    /// `GET /metrics`: the Prometheus text.
+    pub async fn metrics(&self) -> Result<String> {
+        let path = "/metrics";
+        let response = self
+            .send("GET", path, self.http.get(self.url(path)))
+            .await?;
+        let (status, body) = read("GET", path, response).await?;
+        if status >= 400 {
+            return Err(error("GET", path, status, body));
+        }
+        Ok(body)
+    }
+
+    /// Creates a study.
+    pub async fn create_study(&self, request: &StudyCreate) -> Result<Study> {
+        self.post("/v1/studies", request).await
+    }
+
+    /// One page of studies.
+    pub async fn studies(&self, page: &PageQuery) -> Result<Page<Study>> {
+        self.get(&format!("/v1/studies{}", query(page)?)).await
+    }
+
+    pub async fn study(&self, study: Id) -> Result<Study> {
+        self.get(&format!("/v1/studies/{study}")).await
+    }
+
+    pub async fn progress(&self, study: Id) -> Result<Progress> {
+        self.get(&format!("/v1/studies/{study}/progress")).await
+    }
+
+    /// Deletes a study and its trials.
+    pub async fn delete_study(&self, study: Id) -> Result<()> {
+        let path = format!("/v1/studies/{study}");
+        let response = self
+            .send("DELETE", &path, self.http.delete(self.url(&path)))
+            .await?;
+        let (status, body) = read("DELETE", &path, response).await?;
+        if status >= 400 {
+            return Err(error("DELETE", &path, status, body));
+        }
+        Ok(())
+    }
+
+    /// Asks for trials (with a `client_id`, retrying is safe: the client's unfinished trials
+    /// come back).
+    pub async fn ask(&self, study: Id, request: &AskRequest) -> Result<AskResponse> {
+        Ok(self.ask_timed(study, request).await?.0)
+    }
+
+    /// As [`Client::ask`], with the engine's time from the `Server-Timing` header.
+    pub async fn ask_timed(
+        &self,
+        study: Id,
+        request: &AskRequest,
+    ) -> Result<(AskResponse, Option<Duration>)> {
+        let path = format!("/v1/studies/{study}/ask");
+        let response = self
+            .send("POST", &path, self.http.post(self.url(&path)).json(request))
+            .await?;
+        let engine = server_timing(&response);
+        Ok((decode("POST", &path, response).await?, engine))
+    }
+
+    /// Tells a trial's outcome.
+    pub async fn tell(&self, study: Id, trial: Id, outcome: Outcome) -> Result<Trial> {
+        let path = format!("/v1/studies/{study}/trials/{trial}/tell");
+        self.post(&path, &TellRequest { outcome }).await
+    }
+
+    /// Adds a finished trial without ask.
+    pub async fn import(&self, study: Id, request: &ImportRequest) -> Result<Trial> {
+        self.post(&format!("/v1/studies/{study}/trials"), request)
+            .await
+    }
+
+    /// One page of a study's trials.
+    pub async fn trials(&self, study: Id, filter: &TrialQuery) -> Result<Page<Trial>> {
+        self.get(&format!("/v1/studies/{study}/trials{}", query(filter)?))
+            .await
+    }
+
+    pub async fn trial(&self, study: Id, trial: Id) -> Result<Trial> {
+        self.get(&format!("/v1/studies/{study}/trials/{trial}"))
+            .await
+    }
+
+    /// Both incumbents.
+    pub async fn best(&self, study: Id) -> Result<Best> {
+        self.get(&format!("/v1/studies/{study}/best")).await
+    }
+
+    /// The model at given points.
+    pub async fn predict(&self, study: Id, request: &PredictRequest) -> Result<PredictResponse> {
+        self.post(&format!("/v1/studies/{study}/predict"), request)
+            .await
+    }
+
+    /// `GET path`, decoded.
+    pub async fn get<T: DeserializeOwned>(&self, path: &str) -> Result<T> {
+        let response = self
+            .send("GET", path, self.http.get(self.url(path)))
+            .await?;
+        decode("GET", path, response).await
+    }
+
+    /// `POST body` to `path`, decoded.
+    pub async fn post<B: Serialize, T: DeserializeOwned>(&self, path: &str, body: &B) -> Result<T> {
+        let response = self
+            .send("POST", path, self.http.post(self.url(path)).json(body))
+            .await?;
+        decode("POST", path, response).await
+    }
+
+    async fn send(
+        &self,
+        method: &'static str,
+        path: &str,
+        request: reqwest::RequestBuilder,
+    ) -> Result<reqwest::Response> {
+        request.send().await.map_err(|source| Error::Transport {
+            method,
+            path: path.to_owned(),
+            source,
+        })
+    }
+}
+
+/// `?key=value&...` of a query struct (empty when it has no set field).
+fn query<Q: Serialize>(q: &Q) -> Result<String> {
+    let value = serde_json::to_value(q).map_err(|e| Error::Decode {
+        method: "-",
+        path: String::new(),
+        error: e.to_string(),
+        body: String::new(),
+    })?;
+    let pairs: Vec<String> = value
+        .as_object()
+        .into_iter()
+        .flatten()
+        .filter(|(_, v)| !v.is_null())
+        .map(|(k, v)| match v {
+            serde_json::Value::String(s) => format!("{k}={s}"),
+            other => format!("{k}={other}"),
+        })
+        .collect();
+    Ok(if pairs.is_empty() {
+        String::new()
+    } else {
+        format!("?{}", pairs.join("&"))
+    })
+}
+
+/// The engine's time from a `Server-Timing: engine;dur=<ms>` header.
+fn server_timing(response: &reqwest::Response) -> Option<Duration> {
+    let value = response.headers().get("server-timing")?.to_str().ok()?;
+    let ms: f64 = value.split("dur=").nth(1)?.parse().ok()?;
+    Some(Duration::from_secs_f64(ms / 1e3))
+}
+
+async fn read(
+    method: &'static str,
+    path: &str,
+    response: reqwest::Response,
+) -> Result<(u16, String)> {
+    let status = response.status().as_u16();
+    let body = response.text().await.map_err(|source| Error::Transport {
+        method,
+        path: path.to_owned(),
+        source,
+    })?;
+    Ok((status, body))
+}
+
+fn error(method: &'static str, path: &str, status: u16, body: String) -> Error {
+    match serde_json::from_str::<Problem>(&body) {
+        Ok(problem) => Error::Problem {
+            method,
+            path: path.to_owned(),
+            status,
+            problem: Box::new(problem),
+        },
+        Err(_) => Error::Status {
+            method,
+            path: path.to_owned(),
+            status,
+            body,
+        },
+    }
+}
+
+/// The body of a successful response, or the error it carries.
+async fn decode<T: DeserializeOwned>(
+    method: &'static str,
+    path: &str,
+    response: reqwest::Response,
+) -> Result<T> {
+    let (status, body) = read(method, path, response).await?;
+    if status >= 400 {
+        return Err(error(method, path, status, body));
+    }
+    serde_json::from_str(&body).map_err(|e| Error::Decode {
+        method,
+        path: path.to_owned(),
+        error: e.to_string(),
+        body,
+    })
+}

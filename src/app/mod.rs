@@ -1,0 +1,525 @@
+//! The application service: the operations of the API (create, ask, tell, import, best,
+//! predict, delete and the reads), between the HTTP handlers and the study rules. It owns the
+//! database, the engine pool and the observation logs, takes and returns domain types, and
+//! fails with an [`AppError`]; it knows nothing of HTTP.
+//!
+//! Everything that needs a study's engine (ask, best, predict) runs under the study's lock:
+//! load the study and its data, call the engine off the async threads, persist what changed.
+
+mod engines;
+mod error;
+mod observations;
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+use std::time::Duration;
+
+pub use engines::{ENGINE_POOL_CAPACITY, EnginePool};
+pub use error::AppError;
+pub use observations::{ObservationLog, StudyData};
+
+use crate::storage::{AskedTrial, Db, NewStudy, StudyRecord, TellResult, TrialRecord};
+use crate::study::engine::{ChainState, EngineError, Incumbent, Origin, Prediction, Suggestion};
+use crate::study::outcome::QualityRange;
+use crate::study::settings::SettingsRequest;
+use crate::study::text::{self, MAX_TEXT};
+use crate::study::{
+    EngineSettings, Id, Outcome, Parameter, Space, TrialCounts, TrialOrigin, TrialState, Violation,
+};
+
+/// The most trials one ask may create.
+pub const MAX_ASK: u32 = 64;
+
+/// The most points one predict may evaluate.
+pub const MAX_PREDICT: usize = 1000;
+
+/// A study to create, as a request gives it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StudyRequest {
+    pub name: String,
+    pub parameters: Vec<Parameter>,
+    pub settings: SettingsRequest,
+    pub budget: Option<u64>,
+    /// A JSON object kept with the study (an empty one when absent).
+    pub metadata: Option<serde_json::Value>,
+}
+
+/// A study and its trial counts.
+#[derive(Debug, Clone)]
+pub struct StudyView {
+    pub study: StudyRecord,
+    pub counts: TrialCounts,
+}
+
+/// A trial and what it contributes to the model now (none while pending, failed or abandoned).
+#[derive(Debug, Clone)]
+pub struct TrialView {
+    pub trial: TrialRecord,
+    pub target: Option<f64>,
+}
+
+/// The trials handed out by one ask.
+#[derive(Debug, Clone)]
+pub struct Asked {
+    pub study: Arc<StudyRecord>,
+    pub trials: Vec<TrialRecord>,
+    /// The client's unfinished trials from an earlier ask.
+    pub resumed: bool,
+    /// The engine's share of the time (none when nothing was computed).
+    pub engine_time: Option<Duration>,
+}
+
+/// An observed trial singled out as the current best.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IncumbentView {
+    pub trial_id: Id,
+    pub unit: Vec<f64>,
+    /// The trial's model target.
+    pub target: f64,
+    /// For the observed incumbent its target; for the unscented one u(x).
+    pub value: f64,
+}
+
+/// Both incumbents of a study.
+#[derive(Debug, Clone)]
+pub struct BestView {
+    pub study: Arc<StudyRecord>,
+    pub observations: u64,
+    pub observed: Option<IncumbentView>,
+    pub unscented: Option<IncumbentView>,
+}
+
+/// The model's predictions at points given in the user's units.
+#[derive(Debug, Clone)]
+pub struct Predictions {
+    /// The points, as given and in the unit cube, with the prediction at each.
+    pub points: Vec<(BTreeMap<String, f64>, Vec<f64>, Prediction)>,
+}
+
+/// The application service.
+pub struct StudyService {
+    db: Db,
+    engines: EnginePool,
+}
+
+impl StudyService {
+    pub fn new(db: Db) -> Self {
+        Self {
+            db,
+            engines: EnginePool::default(),
+        }
+    }
+
+    /// The database, for operations outside studies (health, metrics).
+    pub fn db(&self) -> &Db {
+        &self.db
+    }
+
+    /// The engine pool.
+    pub fn engines(&self) -> &EnginePool {
+        &self.engines
+    }
+
+    /// Checks a create request, fills in the defaults and stores the study.
+    pub async fn create(&self, request: StudyRequest) -> Result<StudyView, AppError> {
+        let mut violations = Vec::new();
+        let name = request.name.trim().to_owned();
+        if let Err(detail) = text::check("name", &name, MAX_TEXT) {
+            violations.push(Violation::new("/name", detail));
+        }
+        let space = Space::new(request.parameters)
+            .map_err(|e| violations.push(Violation::new(e.pointer(), e.to_string())))
+            .ok();
+        let settings = space.as_ref().and_then(|space| {
+            EngineSettings::resolve(space.dims(), request.settings)
+                .map_err(|e| violations.push(Violation::new(e.pointer(), e.to_string())))
+                .ok()
+        });
+        let metadata = request
+            .metadata
+            .unwrap_or_else(|| serde_json::Value::Object(Default::default()));
+        if !metadata.is_object() {
+            violations.push(Violation::new(
+                "/metadata",
+                "metadata must be a JSON object",
+            ));
+        }
+        let (Some(space), Some(settings), true) = (space, settings, violations.is_empty()) else {
+            return Err(AppError::Invalid(violations));
+        };
+        let study = self
+            .db
+            .create_study(&NewStudy {
+                name,
+                space,
+                settings,
+                budget: request.budget,
+                metadata,
+            })
+            .await?;
+        tracing::info!(study = study.id, name = %study.name, "study created");
+        Ok(StudyView {
+            study,
+            counts: TrialCounts::default(),
+        })
+    }
+
+    /// The study `id`, or [`AppError::StudyNotFound`].
+    pub async fn study(&self, id: Id) -> Result<StudyRecord, AppError> {
+        self.db.study(id).await?.ok_or(AppError::StudyNotFound(id))
+    }
+
+    /// The study `id` and its trial counts.
+    pub async fn study_view(&self, id: Id) -> Result<StudyView, AppError> {
+        let study = self.study(id).await?;
+        let counts = self.db.counts(id).await?;
+        Ok(StudyView { study, counts })
+    }
+
+    /// One page of studies in creation order, and the number of all studies.
+    pub async fn studies(
+        &self,
+        limit: u32,
+        offset: u64,
+    ) -> Result<(Vec<StudyView>, u64), AppError> {
+        let (studies, total) = self.db.studies(limit, offset).await?;
+        let views = studies
+            .into_iter()
+            .map(|(study, counts)| StudyView { study, counts })
+            .collect();
+        Ok((views, total))
+    }
+
+    /// Deletes a study and its trials.
+    pub async fn delete(&self, id: Id) -> Result<(), AppError> {
+        let slot = self.engines.slot(id);
+        let mut slot = slot.lock().await;
+        let deleted = self.db.delete_study(id).await?;
+        slot.mark_deleted();
+        self.engines.forget(id);
+        if !deleted {
+            return Err(AppError::StudyNotFound(id));
+        }
+        tracing::info!(study = id, "study deleted");
+        Ok(())
+    }
+
+    /// Hands out `count` new trials, or the client's unfinished ones if it holds any.
+    pub async fn ask(
+        &self,
+        id: Id,
+        count: u32,
+        client_id: Option<String>,
+    ) -> Result<Asked, AppError> {
+        if !(1..=MAX_ASK).contains(&count) {
+            return Err(AppError::invalid(
+                "/count",
+                format!("count must be between 1 and {MAX_ASK}, got {count}"),
+            ));
+        }
+        if let Some(client) = &client_id {
+            text::check("client_id", client, MAX_TEXT)
+                .map_err(|detail| AppError::invalid("/client_id", detail))?;
+        }
+        let slot = self.engines.slot(id);
+        let mut slot = slot.lock().await;
+        let study = slot.study(&self.db, id).await?;
+        if let Some(client) = &client_id {
+            let held = self.db.client_pending(id, client).await?;
+            if !held.is_empty() {
+                return Ok(Asked {
+                    study,
+                    trials: held,
+                    resumed: true,
+                    engine_time: None,
+                });
+            }
+        }
+        let log = slot.log(&self.db, &study).await?;
+        log.counts()
+            .check_budget(study.budget, u64::from(count))
+            .map_err(|exhausted| AppError::BudgetExhausted {
+                study_id: id,
+                exhausted,
+            })?;
+        let data = log.data(&study.settings);
+        let run = slot
+            .run(&study, move |engine| {
+                engine.suggest(&data.ask_context(), count as usize)
+            })
+            .await?;
+        let trials = match asked_trials(&study, run.value, count) {
+            Ok(trials) => trials,
+            Err(e) => {
+                slot.reset();
+                return Err(e);
+            }
+        };
+        let stored = self
+            .db
+            .insert_asked(id, client_id.as_deref(), &trials, run.refit.as_ref())
+            .await;
+        let stored = match stored {
+            Ok(stored) => stored,
+            Err(e) => {
+                // The engine moved on but its state was not saved: rebuild it from what was.
+                slot.reset();
+                return Err(e.into());
+            }
+        };
+        Ok(Asked {
+            study,
+            trials: stored,
+            resumed: false,
+            engine_time: Some(run.elapsed),
+        })
+    }
+
+    /// Tells a trial's outcome. Telling the outcome it already has returns it unchanged.
+    pub async fn tell(
+        &self,
+        id: Id,
+        trial_id: Id,
+        outcome: Outcome,
+    ) -> Result<(StudyRecord, TrialView), AppError> {
+        let outcome = checked(outcome, "/outcome")?;
+        let study = self.study(id).await?;
+        let trial = match self.db.tell(id, trial_id, &outcome).await? {
+            TellResult::Told(trial) => trial,
+            TellResult::AlreadyFinished(trial) if trial.outcome.as_ref() == Some(&outcome) => trial,
+            TellResult::AlreadyFinished(trial) => {
+                return Err(AppError::OutcomeConflict {
+                    trial_id,
+                    stored: trial.outcome.unwrap_or(Outcome::Abandoned),
+                });
+            }
+            TellResult::NotFound => {
+                return Err(AppError::TrialNotFound {
+                    study_id: id,
+                    trial_id,
+                });
+            }
+        };
+        let view = self.view(&study, trial).await?;
+        Ok((study, view))
+    }
+
+    /// Adds a finished trial at a point given in the user's units (tell without ask).
+    pub async fn import(
+        &self,
+        id: Id,
+        parameters: &BTreeMap<String, f64>,
+        outcome: Outcome,
+    ) -> Result<(StudyRecord, TrialView), AppError> {
+        let study = self.study(id).await?;
+        let point = unit_point(&study.space, parameters, "/parameters")?;
+        let outcome = checked(outcome, "/outcome")?;
+        let trial = self.db.import(id, &point, &outcome).await?;
+        let view = self.view(&study, trial).await?;
+        Ok((study, view))
+    }
+
+    /// One page of a study's trials in trial order, optionally only those in `state`, and the
+    /// number of all such trials.
+    pub async fn trials(
+        &self,
+        id: Id,
+        state: Option<TrialState>,
+        limit: u32,
+        offset: u64,
+    ) -> Result<(StudyRecord, Vec<TrialView>, u64), AppError> {
+        let study = self.study(id).await?;
+        let (trials, total) = self.db.trials(id, state, limit, offset).await?;
+        let qualities = self.db.quality_range(id).await?;
+        let views = trials
+            .into_iter()
+            .map(|trial| view_with(&study, &qualities, trial))
+            .collect();
+        Ok((study, views, total))
+    }
+
+    /// One trial of a study.
+    pub async fn trial(&self, id: Id, trial_id: Id) -> Result<(StudyRecord, TrialView), AppError> {
+        let study = self.study(id).await?;
+        let trial = self
+            .db
+            .trial(id, trial_id)
+            .await?
+            .ok_or(AppError::TrialNotFound {
+                study_id: id,
+                trial_id,
+            })?;
+        let view = self.view(&study, trial).await?;
+        Ok((study, view))
+    }
+
+    /// `trial` with its target under the qualities the study has seen.
+    async fn view(&self, study: &StudyRecord, trial: TrialRecord) -> Result<TrialView, AppError> {
+        let qualities = self.db.quality_range(study.id).await?;
+        Ok(view_with(study, &qualities, trial))
+    }
+
+    /// Both incumbents of the study.
+    pub async fn best(&self, id: Id) -> Result<BestView, AppError> {
+        let slot = self.engines.slot(id);
+        let mut slot = slot.lock().await;
+        let study = slot.study(&self.db, id).await?;
+        let data = slot.data(&self.db, &study).await?;
+        let mut best = BestView {
+            study: study.clone(),
+            observations: data.observations.len() as u64,
+            observed: None,
+            unscented: None,
+        };
+        if data.observations.is_empty() {
+            return Ok(best);
+        }
+        let observations = Arc::new(data.observations);
+        let run = {
+            let observations = observations.clone();
+            slot.run(&study, move |engine| engine.incumbents(&observations))
+                .await?
+        };
+        self.save_refit(&study, run.refit.as_ref()).await?;
+        let incumbent = |i: &Incumbent| -> Result<IncumbentView, AppError> {
+            let trial_id = *data.observed_trials.get(i.index).ok_or_else(|| {
+                EngineError::Contract(format!("incumbent index {} out of range", i.index))
+            })?;
+            Ok(IncumbentView {
+                trial_id,
+                unit: i.x.clone(),
+                target: observations[i.index].y,
+                value: i.value,
+            })
+        };
+        best.observed = run.value.observed.as_ref().map(incumbent).transpose()?;
+        best.unscented = run.value.unscented.as_ref().map(incumbent).transpose()?;
+        Ok(best)
+    }
+
+    /// The model's predictions at points given in the user's units.
+    pub async fn predict(
+        &self,
+        id: Id,
+        points: Vec<BTreeMap<String, f64>>,
+    ) -> Result<Predictions, AppError> {
+        let n = points.len();
+        if !(1..=MAX_PREDICT).contains(&n) {
+            return Err(AppError::invalid(
+                "/points",
+                format!("give between 1 and {MAX_PREDICT} points, got {n}"),
+            ));
+        }
+        let slot = self.engines.slot(id);
+        let mut slot = slot.lock().await;
+        let study = slot.study(&self.db, id).await?;
+        let units = points
+            .iter()
+            .enumerate()
+            .map(|(i, p)| unit_point(&study.space, p, &format!("/points/{i}")))
+            .collect::<Result<Vec<_>, _>>()?;
+        let data = slot.data(&self.db, &study).await?;
+        if data.observations.is_empty() {
+            return Err(AppError::NoObservations(id));
+        }
+        let units = Arc::new(units);
+        let run = {
+            let units = units.clone();
+            slot.run(&study, move |engine| {
+                engine.predict(&data.observations, &units)
+            })
+            .await?
+        };
+        self.save_refit(&study, run.refit.as_ref()).await?;
+        let points = points
+            .into_iter()
+            .zip(units.iter().cloned())
+            .zip(run.value)
+            .map(|((given, unit), p)| (given, unit, p))
+            .collect();
+        Ok(Predictions { points })
+    }
+
+    async fn save_refit(
+        &self,
+        study: &StudyRecord,
+        refit: Option<&ChainState>,
+    ) -> Result<(), AppError> {
+        if let Some(chain) = refit {
+            self.db.save_chain(study.id, chain).await?;
+        }
+        Ok(())
+    }
+}
+
+/// `trial` with its target under `qualities`.
+fn view_with(study: &StudyRecord, qualities: &QualityRange, trial: TrialRecord) -> TrialView {
+    let penalty = &study.settings.collision_penalty;
+    let target = trial
+        .outcome
+        .as_ref()
+        .and_then(|o| o.target(penalty, qualities));
+    TrialView { trial, target }
+}
+
+/// A told outcome, checked; a violation points into the request's outcome at `pointer`.
+fn checked(outcome: Outcome, pointer: &str) -> Result<Outcome, AppError> {
+    outcome
+        .checked()
+        .map_err(|e| AppError::invalid(format!("{pointer}{}", e.pointer()), e.to_string()))
+}
+
+/// A point given by parameter name, in the unit cube; violations point below `pointer`.
+fn unit_point(
+    space: &Space,
+    assignment: &BTreeMap<String, f64>,
+    pointer: &str,
+) -> Result<Vec<f64>, AppError> {
+    space.unit_point(assignment).map_err(|violations| {
+        AppError::Invalid(
+            violations
+                .into_iter()
+                .map(|v| Violation::new(format!("{pointer}{}", v.pointer), v.detail))
+                .collect(),
+        )
+    })
+}
+
+/// The engine's suggestions as trials to store, after checking they are what was asked for.
+fn asked_trials(
+    study: &StudyRecord,
+    suggestions: Vec<Suggestion>,
+    count: u32,
+) -> Result<Vec<AskedTrial>, AppError> {
+    if suggestions.len() != count as usize {
+        return Err(EngineError::Contract(format!(
+            "asked for {count} suggestions, got {}",
+            suggestions.len()
+        ))
+        .into());
+    }
+    suggestions
+        .into_iter()
+        .map(|s| {
+            let inside = s.x.len() == study.space.dims()
+                && s.x.iter().all(|v| v.is_finite() && (0.0..=1.0).contains(v));
+            if !inside {
+                return Err(EngineError::Contract(format!(
+                    "suggested a point outside the unit cube: {:?}",
+                    s.x
+                ))
+                .into());
+            }
+            let (origin, design_index) = match s.origin {
+                Origin::InitialDesign { index } => (TrialOrigin::InitialDesign, Some(index as u32)),
+                Origin::Acquisition => (TrialOrigin::Acquisition, None),
+                Origin::Random => (TrialOrigin::Random, None),
+            };
+            Ok(AskedTrial {
+                origin,
+                design_index,
+                point: s.x,
+            })
+        })
+        .collect()
+}

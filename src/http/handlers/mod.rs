@@ -1,0 +1,6 @@
+//! The handlers, one file per group of routes: extract, call the service, render.
+
+pub mod model;
+pub mod ops;
+pub mod studies;
+pub mod trials;
