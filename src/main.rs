@@ -4,7 +4,7 @@ use clap::{Parser, Subcommand};
 use tracing_subscriber::EnvFilter;
 
 use ubo::cli::DurabilityArg;
-use ubo::http::ServerConfig;
+use ubo::http::{ConnectionLimits, RequestLimits, ServerConfig};
 
 #[derive(Parser)]
 #[command(
@@ -40,12 +40,57 @@ enum Command {
         /// `power`: it also survives a power loss (synchronous=FULL, an fsync per commit).
         #[arg(long, env = "UBO_DURABILITY", value_enum, default_value_t = DurabilityArg::Process)]
         durability: DurabilityArg,
+        #[command(flatten)]
+        limits: Limits,
     },
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
         bench: Bench,
     },
+}
+
+/// Who may call and how long anything may take.
+#[derive(clap::Args)]
+struct Limits {
+    /// A host name the server answers to (repeatable). On a loopback address it answers to
+    /// localhost, 127.0.0.1 and [::1] (and these), against DNS rebinding; elsewhere, given
+    /// any, only to these.
+    #[arg(
+        long = "allowed-host",
+        env = "UBO_ALLOWED_HOSTS",
+        value_delimiter = ','
+    )]
+    allowed_hosts: Vec<String>,
+    /// A web origin (scheme://host[:port]) whose pages may call the API from a browser
+    /// (repeatable); by default cross-origin calls are refused.
+    #[arg(long = "cors-origin", env = "UBO_CORS_ORIGINS", value_delimiter = ',')]
+    cors_origins: Vec<String>,
+    /// Seconds a client has to send a request's headers.
+    #[arg(long, env = "UBO_HEADER_TIMEOUT", default_value_t = 10.0)]
+    header_timeout: f64,
+    /// Seconds a client has to send a request's body.
+    #[arg(long, env = "UBO_BODY_TIMEOUT", default_value_t = 30.0)]
+    body_timeout: f64,
+    /// Seconds within which every request is answered (else 408).
+    #[arg(long, env = "UBO_REQUEST_TIMEOUT", default_value_t = 300.0)]
+    request_timeout: f64,
+    /// Seconds one engine call (the suggestions of an ask, a refit for best or predict) may
+    /// run; past it the call stops and the request answers 503 engine-timeout.
+    #[arg(long, env = "UBO_ENGINE_TIMEOUT", default_value_t = 120.0)]
+    engine_timeout: f64,
+    /// Connections served at once; more wait in the listen queue.
+    #[arg(long, env = "UBO_MAX_CONNECTIONS", default_value_t = 512)]
+    max_connections: usize,
+}
+
+/// Seconds as a duration (at least a millisecond, at most a day).
+fn seconds(s: f64) -> std::time::Duration {
+    std::time::Duration::from_secs_f64(if s.is_finite() {
+        s.clamp(1e-3, 86_400.0)
+    } else {
+        1.0
+    })
 }
 
 #[derive(Subcommand)]
@@ -97,12 +142,25 @@ async fn main() -> anyhow::Result<()> {
             addr,
             db,
             durability,
+            limits,
         } => {
             let listener = tokio::net::TcpListener::bind(&addr).await?;
             tracing::info!(addr = %listener.local_addr()?, db = %db.display(), ?durability, "listening");
             let config = ServerConfig {
-                db,
                 durability: durability.into(),
+                allowed_hosts: limits.allowed_hosts,
+                cors_origins: limits.cors_origins,
+                connections: ConnectionLimits {
+                    header_read_timeout: seconds(limits.header_timeout),
+                    max_connections: limits.max_connections.max(1),
+                    ..ConnectionLimits::default()
+                },
+                requests: RequestLimits {
+                    body_read_timeout: seconds(limits.body_timeout),
+                    request_timeout: seconds(limits.request_timeout),
+                },
+                engine_timeout: seconds(limits.engine_timeout),
+                ..ServerConfig::new(db)
             };
             ubo::http::serve(listener, config, shutdown_signal()).await?;
         }

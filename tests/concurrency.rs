@@ -115,7 +115,13 @@ async fn sixteen_clients_get_separated_points_and_lose_no_tell() {
     assert_eq!(design, (0..10).collect::<Vec<u32>>());
     let later = &trials.items[10..];
     assert!(later.iter().all(|t| t.origin != TrialOrigin::InitialDesign));
-    assert!(later.iter().filter(|t| t.origin == TrialOrigin::Acquisition).count() > 60);
+    assert!(
+        later
+            .iter()
+            .filter(|t| t.origin == TrialOrigin::Acquisition)
+            .count()
+            > 60
+    );
     common::assert_separated(&trials.items[..], 10);
 }
 

@@ -117,6 +117,11 @@ pub struct Client {
 /// a while on a loaded server.
 pub const DEFAULT_TIMEOUT: Duration = Duration::from_secs(600);
 
+/// How long an idle connection stays in the pool: below the server's header-read timeout (10 s
+/// by default), after which the server closes idle connections, so that a request is not sent
+/// on a connection the server is closing.
+pub const POOL_IDLE_TIMEOUT: Duration = Duration::from_secs(5);
+
 impl Client {
     /// A client of the server at `base` (scheme, host and port, e.g. `http://127.0.0.1:8080`).
     pub fn new(base: impl Into<String>) -> Result<Self> {
@@ -128,6 +133,7 @@ impl Client {
         let base: String = base.into();
         let http = reqwest::Client::builder()
             .timeout(timeout)
+            .pool_idle_timeout(POOL_IDLE_TIMEOUT)
             .build()
             .map_err(|source| Error::Transport {
                 method: "-",

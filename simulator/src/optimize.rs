@@ -409,7 +409,7 @@ fn create_study(client: &Client, args: &Args, sim: &Simulator) -> Result<Study> 
         }),
         hyperparameters: match args.hyperparameters {
             HyperArg::Mcmc => None,
-            HyperArg::Map => Some(Hyperparameters::Map),
+            HyperArg::Map => Some(Hyperparameters::Map {}),
         },
         seed: Some(args.seed),
         metadata: Some(metadata),

@@ -3,6 +3,7 @@
 //! in parallel; the least recently used idle engines are dropped beyond a capacity.
 
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -24,6 +25,26 @@ pub struct EngineSlot {
     log: ObservationLog,
     /// Set when the study is deleted, for callers that were waiting for the slot.
     deleted: bool,
+}
+
+/// What bounds an engine call: a time limit, and the server's shutdown.
+#[derive(Debug, Clone)]
+pub struct EngineLimits {
+    pub timeout: Duration,
+    /// Set when the server shuts down: every running call stops at its next step.
+    pub shutdown: Arc<AtomicBool>,
+}
+
+/// The default time limit of one engine call.
+pub const DEFAULT_ENGINE_TIMEOUT: Duration = Duration::from_secs(120);
+
+impl Default for EngineLimits {
+    fn default() -> Self {
+        Self {
+            timeout: DEFAULT_ENGINE_TIMEOUT,
+            shutdown: Arc::default(),
+        }
+    }
 }
 
 /// The result of one engine call.
@@ -76,11 +97,13 @@ impl EngineSlot {
         Ok(self.log(db, study).await?.data(&study.settings))
     }
 
-    /// Runs `call` on the study's engine on the blocking thread pool. A failed call (an error or
-    /// a panic) drops the engine, so that the next call rebuilds it from stored state.
+    /// Runs `call` on the study's engine on the blocking thread pool, stopped once it runs past
+    /// `limits.timeout` or the server shuts down. A failed call (an error, a panic or a stop)
+    /// drops the engine, so that the next call rebuilds it from stored state.
     pub async fn run<R: Send + 'static>(
         &mut self,
         study: &StudyRecord,
+        limits: &EngineLimits,
         call: impl FnOnce(&mut Engine) -> Result<R, EngineError> + Send + 'static,
     ) -> Result<EngineRun<R>, AppError> {
         let mut engine = match self.engine.take() {
@@ -90,8 +113,16 @@ impl EngineSlot {
                 study.settings.clone(),
                 study.chain.clone(),
             )
-            .map_err(EngineError::Settings)?,
+            .map_err(|e| AppError::SettingsOutOfBounds {
+                study_id: study.id,
+                reason: e.to_string(),
+            })?,
         };
+        let deadline = Instant::now() + limits.timeout;
+        let shutdown = limits.shutdown.clone();
+        engine.set_stop(Arc::new(move || {
+            shutdown.load(Ordering::Relaxed) || Instant::now() >= deadline
+        }));
         let before = engine.chain_state().cloned();
         let joined = tokio::task::spawn_blocking(move || {
             let start = Instant::now();
@@ -101,6 +132,17 @@ impl EngineSlot {
         .await;
         let (engine, value, elapsed) = match joined {
             Ok((engine, Ok(value), elapsed)) => (engine, value, elapsed),
+            Ok((_, Err(EngineError::Interrupted), _)) => {
+                self.reset();
+                if limits.shutdown.load(Ordering::Relaxed) {
+                    return Err(AppError::ShuttingDown);
+                }
+                tracing::warn!(study = study.id, timeout = ?limits.timeout, "engine call timed out");
+                return Err(AppError::EngineTimeout {
+                    study_id: study.id,
+                    timeout: limits.timeout,
+                });
+            }
             Ok((_, Err(e), _)) => {
                 tracing::error!(study = study.id, error = %e, "engine call failed");
                 self.reset();

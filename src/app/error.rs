@@ -30,6 +30,28 @@ pub enum AppError {
     Storage(#[from] StorageError),
     #[error("the optimisation engine failed: {0}")]
     Engine(#[from] EngineError),
+    /// An engine call ran past its time limit and was stopped; nothing was stored.
+    #[error(
+        "the engine needed more than {} s for study {study_id} and was stopped; nothing was \
+         stored. The study's settings (particles, burn_in, sweeps) or its number of \
+         observations make one engine call too long for this server's --engine-timeout",
+        timeout.as_secs_f64()
+    )]
+    EngineTimeout {
+        study_id: Id,
+        timeout: std::time::Duration,
+    },
+    #[error("the server is shutting down; ask again once it is back")]
+    ShuttingDown,
+    /// A study stored before its settings' bounds existed, with a value beyond them.
+    #[error(
+        "study {study_id} was stored with settings beyond today's bounds ({reason}); its trials \
+         can be read and told, but it cannot run the engine: create a new study and import them"
+    )]
+    SettingsOutOfBounds { study_id: Id, reason: String },
+    /// The study holds as many trials as a study may.
+    #[error("study {study_id} holds {held} trials; a study holds at most {max}")]
+    StudyFull { study_id: Id, held: u64, max: u64 },
 }
 
 impl AppError {

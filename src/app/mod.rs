@@ -14,11 +14,12 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::Duration;
 
-pub use engines::{ENGINE_POOL_CAPACITY, EnginePool};
+pub use engines::{DEFAULT_ENGINE_TIMEOUT, ENGINE_POOL_CAPACITY, EngineLimits, EnginePool};
 pub use error::AppError;
 pub use observations::{ObservationLog, StudyData};
 
 use crate::storage::{AskedTrial, Db, NewStudy, StudyRecord, TellResult, TrialRecord};
+use crate::study::counts::MAX_TRIALS;
 use crate::study::engine::{ChainState, EngineError, Incumbent, Origin, Prediction, Suggestion};
 use crate::study::outcome::QualityRange;
 use crate::study::settings::SettingsRequest;
@@ -42,6 +43,55 @@ pub struct StudyRequest {
     pub budget: Option<u64>,
     /// A JSON object kept with the study (an empty one when absent).
     pub metadata: Option<serde_json::Value>,
+}
+
+impl StudyRequest {
+    /// The study to store: every field checked (all that is wrong, each at its pointer) and
+    /// every absent setting at its default.
+    pub fn checked(self) -> Result<NewStudy, Vec<Violation>> {
+        let mut violations = Vec::new();
+        let name = self.name.trim().to_owned();
+        if let Err(detail) = text::check("name", &name, MAX_TEXT) {
+            violations.push(Violation::new("/name", detail));
+        }
+        let space = Space::new(self.parameters)
+            .map_err(|e| violations.push(Violation::new(e.pointer(), e.to_string())))
+            .ok();
+        let settings = space.as_ref().and_then(|space| {
+            EngineSettings::resolve(space.dims(), self.settings)
+                .map_err(|e| violations.push(Violation::new(e.pointer(), e.to_string())))
+                .ok()
+        });
+        if let Some(budget) = self.budget
+            && budget > MAX_TRIALS
+        {
+            violations.push(Violation::new(
+                "/budget",
+                format!(
+                    "budget must be at most {MAX_TRIALS} (the most trials a study holds), got {budget}"
+                ),
+            ));
+        }
+        let metadata = self
+            .metadata
+            .unwrap_or_else(|| serde_json::Value::Object(Default::default()));
+        if !metadata.is_object() {
+            violations.push(Violation::new(
+                "/metadata",
+                "metadata must be a JSON object",
+            ));
+        }
+        match (space, settings) {
+            (Some(space), Some(settings)) if violations.is_empty() => Ok(NewStudy {
+                name,
+                space,
+                settings,
+                budget: self.budget,
+                metadata,
+            }),
+            _ => Err(violations),
+        }
+    }
 }
 
 /// A study and its trial counts.
@@ -100,14 +150,25 @@ pub struct Predictions {
 pub struct StudyService {
     db: Db,
     engines: EnginePool,
+    limits: EngineLimits,
 }
 
 impl StudyService {
-    pub fn new(db: Db) -> Self {
+    /// The service over `db`, its engine calls bounded by `limits`.
+    pub fn new(db: Db, limits: EngineLimits) -> Self {
         Self {
             db,
             engines: EnginePool::default(),
+            limits,
         }
+    }
+
+    /// Stops every running engine call at its next step and refuses new ones: the server is
+    /// shutting down.
+    pub fn shut_down(&self) {
+        self.limits
+            .shutdown
+            .store(true, std::sync::atomic::Ordering::Relaxed);
     }
 
     /// The database, for operations outside studies (health, metrics).
@@ -122,41 +183,8 @@ impl StudyService {
 
     /// Checks a create request, fills in the defaults and stores the study.
     pub async fn create(&self, request: StudyRequest) -> Result<StudyView, AppError> {
-        let mut violations = Vec::new();
-        let name = request.name.trim().to_owned();
-        if let Err(detail) = text::check("name", &name, MAX_TEXT) {
-            violations.push(Violation::new("/name", detail));
-        }
-        let space = Space::new(request.parameters)
-            .map_err(|e| violations.push(Violation::new(e.pointer(), e.to_string())))
-            .ok();
-        let settings = space.as_ref().and_then(|space| {
-            EngineSettings::resolve(space.dims(), request.settings)
-                .map_err(|e| violations.push(Violation::new(e.pointer(), e.to_string())))
-                .ok()
-        });
-        let metadata = request
-            .metadata
-            .unwrap_or_else(|| serde_json::Value::Object(Default::default()));
-        if !metadata.is_object() {
-            violations.push(Violation::new(
-                "/metadata",
-                "metadata must be a JSON object",
-            ));
-        }
-        let (Some(space), Some(settings), true) = (space, settings, violations.is_empty()) else {
-            return Err(AppError::Invalid(violations));
-        };
-        let study = self
-            .db
-            .create_study(&NewStudy {
-                name,
-                space,
-                settings,
-                budget: request.budget,
-                metadata,
-            })
-            .await?;
+        let new = request.checked().map_err(AppError::Invalid)?;
+        let study = self.db.create_study(&new).await?;
         tracing::info!(study = study.id, name = %study.name, "study created");
         Ok(StudyView {
             study,
@@ -242,9 +270,10 @@ impl StudyService {
                 study_id: id,
                 exhausted,
             })?;
+        check_room(id, log.counts(), u64::from(count))?;
         let data = log.data(&study.settings);
         let run = slot
-            .run(&study, move |engine| {
+            .run(&study, &self.limits, move |engine| {
                 engine.suggest(&data.ask_context(), count as usize)
             })
             .await?;
@@ -314,6 +343,7 @@ impl StudyService {
         let study = self.study(id).await?;
         let point = unit_point(&study.space, parameters, "/parameters")?;
         let outcome = checked(outcome, "/outcome")?;
+        check_room(id, &self.db.counts(id).await?, 1)?;
         let trial = self.db.import(id, &point, &outcome).await?;
         let view = self.view(&study, trial).await?;
         Ok((study, view))
@@ -377,8 +407,10 @@ impl StudyService {
         let observations = Arc::new(data.observations);
         let run = {
             let observations = observations.clone();
-            slot.run(&study, move |engine| engine.incumbents(&observations))
-                .await?
+            slot.run(&study, &self.limits, move |engine| {
+                engine.incumbents(&observations)
+            })
+            .await?
         };
         self.save_refit(&study, run.refit.as_ref()).await?;
         let incumbent = |i: &Incumbent| -> Result<IncumbentView, AppError> {
@@ -425,7 +457,7 @@ impl StudyService {
         let units = Arc::new(units);
         let run = {
             let units = units.clone();
-            slot.run(&study, move |engine| {
+            slot.run(&study, &self.limits, move |engine| {
                 engine.predict(&data.observations, &units)
             })
             .await?
@@ -450,6 +482,19 @@ impl StudyService {
         }
         Ok(())
     }
+}
+
+/// Whether `count` more trials fit the study (at most [`MAX_TRIALS`]).
+fn check_room(id: Id, counts: &TrialCounts, count: u64) -> Result<(), AppError> {
+    let held = counts.total();
+    if held + count > MAX_TRIALS {
+        return Err(AppError::StudyFull {
+            study_id: id,
+            held,
+            max: MAX_TRIALS,
+        });
+    }
+    Ok(())
 }
 
 /// `trial` with its target under `qualities`.

@@ -260,7 +260,7 @@ async fn bench_asks(
         // Abandoned, so that every ask sees the same data.
         for trial in &asked.trials {
             client
-                .tell(study.id, trial.id, wire::Outcome::Abandoned)
+                .tell(study.id, trial.id, wire::Outcome::Abandoned {})
                 .await?;
         }
     }

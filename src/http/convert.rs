@@ -112,7 +112,7 @@ impl From<wire::Hyperparameters> for HyperparametersRequest {
                 burn_in: size(burn_in),
                 sweeps: size(sweeps),
             },
-            wire::Hyperparameters::Map => HyperparametersRequest::Map,
+            wire::Hyperparameters::Map {} => HyperparametersRequest::Map,
             wire::Hyperparameters::Fixed {
                 length_scales,
                 signal_variance,
@@ -137,7 +137,7 @@ impl From<&Hyperparameters> for wire::Hyperparameters {
                 burn_in: count(*burn_in),
                 sweeps: count(*sweeps),
             },
-            Hyperparameters::Map => wire::Hyperparameters::Map,
+            Hyperparameters::Map => wire::Hyperparameters::Map {},
             Hyperparameters::Fixed {
                 length_scales,
                 signal_variance,
@@ -197,7 +197,7 @@ impl From<wire::Outcome> for Outcome {
             wire::Outcome::Quality { value } => Outcome::Quality { value },
             wire::Outcome::Collision { contacts } => Outcome::Collision { contacts },
             wire::Outcome::Failed { reason } => Outcome::Failed { reason },
-            wire::Outcome::Abandoned => Outcome::Abandoned,
+            wire::Outcome::Abandoned {} => Outcome::Abandoned,
         }
     }
 }
@@ -212,7 +212,7 @@ impl From<&Outcome> for wire::Outcome {
             Outcome::Failed { reason } => wire::Outcome::Failed {
                 reason: reason.clone(),
             },
-            Outcome::Abandoned => wire::Outcome::Abandoned,
+            Outcome::Abandoned => wire::Outcome::Abandoned {},
         }
     }
 }

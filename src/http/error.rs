@@ -46,6 +46,20 @@ pub enum ApiError {
     Storage(#[from] StorageError),
     #[error("the optimisation engine failed: {0}")]
     Engine(String),
+    #[error("{0}")]
+    EngineTimeout(String),
+    #[error("{0}")]
+    ShuttingDown(String),
+    #[error("{0}")]
+    SettingsOutOfBounds(String),
+    #[error("{0}")]
+    StudyFull(String),
+    #[error("{0}")]
+    HostNotAllowed(String),
+    #[error("{0}")]
+    OriginNotAllowed(String),
+    #[error("{0}")]
+    RequestTimeout(String),
 }
 
 impl ApiError {
@@ -73,7 +87,14 @@ impl ApiError {
             ApiError::MethodNotAllowed { .. } => StatusCode::METHOD_NOT_ALLOWED,
             ApiError::OutcomeConflict { .. }
             | ApiError::BudgetExhausted { .. }
-            | ApiError::NoObservations(_) => StatusCode::CONFLICT,
+            | ApiError::NoObservations(_)
+            | ApiError::SettingsOutOfBounds(_)
+            | ApiError::StudyFull(_) => StatusCode::CONFLICT,
+            ApiError::HostNotAllowed(_) | ApiError::OriginNotAllowed(_) => StatusCode::FORBIDDEN,
+            ApiError::RequestTimeout(_) => StatusCode::REQUEST_TIMEOUT,
+            ApiError::EngineTimeout(_) | ApiError::ShuttingDown(_) => {
+                StatusCode::SERVICE_UNAVAILABLE
+            }
             ApiError::Storage(_) | ApiError::Engine(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -97,24 +118,72 @@ impl ApiError {
             ApiError::NoObservations(_) => ("no-observations", "No observations yet"),
             ApiError::Storage(_) => ("storage-error", "Storage error"),
             ApiError::Engine(_) => ("engine-error", "Engine error"),
+            ApiError::EngineTimeout(_) => ("engine-timeout", "Engine call took too long"),
+            ApiError::ShuttingDown(_) => ("shutting-down", "Server shutting down"),
+            ApiError::SettingsOutOfBounds(_) => {
+                ("settings-out-of-bounds", "Study settings beyond the bounds")
+            }
+            ApiError::StudyFull(_) => ("study-full", "Study full"),
+            ApiError::HostNotAllowed(_) => ("host-not-allowed", "Host not allowed"),
+            ApiError::OriginNotAllowed(_) => ("origin-not-allowed", "Origin not allowed"),
+            ApiError::RequestTimeout(_) => ("request-timeout", "Request too slow"),
         }
     }
 
-    /// The problem body of this error.
+    /// The problem body of this error, bounded in size whatever the request was (see
+    /// [`MAX_ERRORS`] and [`MAX_PROBLEM_TEXT`]).
     pub fn problem(&self) -> Problem {
         let (slug, title) = self.kind();
+        let mut errors: Vec<FieldError> = match self {
+            ApiError::Invalid { errors, .. } => errors
+                .iter()
+                .take(MAX_ERRORS)
+                .map(|e| FieldError {
+                    pointer: bounded(&e.pointer, MAX_PROBLEM_TEXT),
+                    detail: bounded(&e.detail, MAX_PROBLEM_TEXT),
+                })
+                .collect(),
+            _ => Vec::new(),
+        };
+        if let ApiError::Invalid { errors: all, .. } = self
+            && all.len() > MAX_ERRORS
+        {
+            errors.push(FieldError {
+                pointer: String::new(),
+                detail: format!(
+                    "and {} more errors of the same request, not listed",
+                    all.len() - MAX_ERRORS
+                ),
+            });
+        }
         Problem {
             kind: format!("/problems/{slug}"),
             title: title.to_owned(),
             status: self.status().as_u16(),
-            detail: self.to_string(),
+            detail: bounded(&self.to_string(), 4 * MAX_PROBLEM_TEXT),
             instance: None,
-            errors: match self {
-                ApiError::Invalid { errors, .. } => errors.clone(),
-                _ => Vec::new(),
-            },
+            errors,
         }
     }
+}
+
+/// The most field errors a problem body lists; a count of the others follows them.
+pub const MAX_ERRORS: usize = 50;
+
+/// The longest pointer or detail a problem body repeats (a request may carry long names); the
+/// problem's own detail may be four times as long.
+pub const MAX_PROBLEM_TEXT: usize = 300;
+
+/// `text`, cut at a character boundary to at most `max` bytes, with an ellipsis when cut.
+fn bounded(text: &str, max: usize) -> String {
+    if text.len() <= max {
+        return text.to_owned();
+    }
+    let mut end = max;
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    format!("{}…", &text[..end])
 }
 
 impl From<AppError> for ApiError {
@@ -144,6 +213,10 @@ impl From<AppError> for ApiError {
             },
             AppError::Storage(e) => ApiError::Storage(e),
             AppError::Engine(e) => ApiError::Engine(e.to_string()),
+            AppError::EngineTimeout { .. } => ApiError::EngineTimeout(detail),
+            AppError::ShuttingDown => ApiError::ShuttingDown(detail),
+            AppError::SettingsOutOfBounds { .. } => ApiError::SettingsOutOfBounds(detail),
+            AppError::StudyFull { .. } => ApiError::StudyFull(detail),
         }
     }
 }
@@ -187,7 +260,8 @@ pub async fn problem_bodies(request: Request, next: Next) -> Response {
         return response;
     }
     let (mut parts, body) = response.into_parts();
-    let bytes = axum::body::to_bytes(body, 64 * 1024)
+    // Problem bodies are bounded (see `ApiError::problem`); framework bodies are short.
+    let bytes = axum::body::to_bytes(body, 256 * 1024)
         .await
         .unwrap_or_default();
     let is_problem = parts
@@ -233,6 +307,9 @@ fn framework_problem(
         StatusCode::PAYLOAD_TOO_LARGE => ApiError::PayloadTooLarge {
             limit: super::BODY_LIMIT,
         },
+        StatusCode::REQUEST_TIMEOUT => ApiError::RequestTimeout(format!(
+            "{method} {path} was not answered within the server's request timeout"
+        )),
         _ => {
             let text = String::from_utf8_lossy(body);
             let detail = if text.trim().is_empty() {

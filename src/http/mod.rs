@@ -2,45 +2,76 @@
 //! document, and thin handlers (`handlers/`) that extract, call the [`StudyService`] and render
 //! wire types (`convert`).
 
+pub mod access;
 mod convert;
 pub mod error;
 mod extract;
 mod handlers;
+pub mod listen;
 mod metrics;
 pub mod openapi;
 mod paging;
+mod schema_bounds;
 
 use std::path::PathBuf;
 use std::sync::Arc;
+use std::time::Duration;
 
 use axum::Router;
 use axum::middleware;
 use axum::routing::{get, post};
 use tokio::net::TcpListener;
 use tower_http::limit::RequestBodyLimitLayer;
+use tower_http::timeout::TimeoutLayer;
 use tower_http::trace::TraceLayer;
 
-use crate::app::StudyService;
+use crate::app::{EngineLimits, StudyService};
 use crate::storage::{Db, Durability};
 
+pub use access::Access;
 use handlers::{model, ops, studies, trials};
+pub use listen::ConnectionLimits;
 pub use metrics::Metrics;
 
 /// The largest request body accepted, in bytes.
 pub const BODY_LIMIT: usize = 1 << 20;
+
+/// What bounds a request.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RequestLimits {
+    /// A request's body must arrive within this.
+    pub body_read_timeout: Duration,
+    /// A whole request must be answered within this (past the engine's own limit).
+    pub request_timeout: Duration,
+}
+
+impl Default for RequestLimits {
+    fn default() -> Self {
+        Self {
+            body_read_timeout: Duration::from_secs(30),
+            request_timeout: Duration::from_secs(300),
+        }
+    }
+}
 
 /// What every handler shares.
 #[derive(Clone)]
 pub struct AppState {
     pub service: Arc<StudyService>,
     pub metrics: Arc<Metrics>,
+    pub access: Arc<Access>,
+    pub limits: RequestLimits,
 }
 
 impl AppState {
+    /// The state of a server on `db` with the default limits and an open access policy (for
+    /// servers talking to themselves, such as the benchmarks).
     pub fn new(db: Db) -> Self {
         Self {
-            service: Arc::new(StudyService::new(db)),
+            service: Arc::new(StudyService::new(db, EngineLimits::default())),
             metrics: Arc::default(),
+            access: Arc::new(Access::open()),
+            limits: RequestLimits::default(),
         }
     }
 }
@@ -71,6 +102,11 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/studies/{study_id}/predict", post(model::predict))
         .fallback(error::route_not_found)
         .layer(RequestBodyLimitLayer::new(BODY_LIMIT))
+        .layer(TimeoutLayer::with_status_code(
+            axum::http::StatusCode::REQUEST_TIMEOUT,
+            state.limits.request_timeout,
+        ))
+        .layer(middleware::from_fn_with_state(state.clone(), access::guard))
         .layer(middleware::from_fn(error::problem_bodies))
         .layer(TraceLayer::new_for_http())
         .layer(middleware::from_fn_with_state(
@@ -80,12 +116,20 @@ pub fn router(state: AppState) -> Router {
         .with_state(state)
 }
 
-/// Where the server keeps its data.
+/// Where the server keeps its data and what bounds it.
 #[derive(Debug, Clone)]
 pub struct ServerConfig {
     /// The SQLite database file, created if missing.
     pub db: PathBuf,
     pub durability: Durability,
+    /// Host names the server answers to besides the loopback ones (see [`Access`]).
+    pub allowed_hosts: Vec<String>,
+    /// Web origins that may call from a browser.
+    pub cors_origins: Vec<String>,
+    pub connections: ConnectionLimits,
+    pub requests: RequestLimits,
+    /// The longest one engine call may run.
+    pub engine_timeout: Duration,
 }
 
 impl ServerConfig {
@@ -93,22 +137,52 @@ impl ServerConfig {
         Self {
             db: db.into(),
             durability: Durability::default(),
+            allowed_hosts: Vec::new(),
+            cors_origins: Vec::new(),
+            connections: ConnectionLimits::default(),
+            requests: RequestLimits::default(),
+            engine_timeout: crate::app::DEFAULT_ENGINE_TIMEOUT,
         }
     }
 }
 
 /// Opens the database (applying migrations) and serves the API on `listener` until `shutdown`
-/// resolves; in-flight requests finish first.
+/// resolves; then running engine calls stop, in-flight requests get a short grace to finish,
+/// and the database is closed.
 pub async fn serve(
     listener: TcpListener,
     config: ServerConfig,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
     let db = Db::open(&config.db, config.durability).await?;
-    let app = router(AppState::new(db.clone()));
-    axum::serve(listener, app)
-        .with_graceful_shutdown(shutdown)
-        .await?;
-    db.close().await;
+    let limits = EngineLimits {
+        timeout: config.engine_timeout,
+        ..EngineLimits::default()
+    };
+    let service = Arc::new(StudyService::new(db.clone(), limits));
+    let state = AppState {
+        service: service.clone(),
+        metrics: Arc::default(),
+        access: Arc::new(Access::new(
+            listener.local_addr()?,
+            &config.allowed_hosts,
+            &config.cors_origins,
+        )),
+        limits: config.requests,
+    };
+    listen::serve(
+        listener,
+        router(state),
+        config.connections,
+        shutdown,
+        || service.shut_down(),
+    )
+    .await;
+    if tokio::time::timeout(Duration::from_secs(2), db.close())
+        .await
+        .is_err()
+    {
+        tracing::warn!("the database did not close in time; its write-ahead log stays");
+    }
     Ok(())
 }

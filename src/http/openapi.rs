@@ -48,10 +48,12 @@ pub fn document() -> Document {
     ApiDoc::openapi()
 }
 
-/// The document as the server serves it and the repository keeps it: pretty JSON, one final
-/// newline.
+/// The document as the server serves it and the repository keeps it, with every bound the
+/// server checks ([`super::schema_bounds`]): pretty JSON, one final newline.
 pub fn document_json() -> String {
-    let mut text = serde_json::to_string_pretty(&document()).expect("the document serialises");
+    let mut doc = serde_json::to_value(document()).expect("the document serialises");
+    super::schema_bounds::apply(&mut doc);
+    let mut text = serde_json::to_string_pretty(&doc).expect("the document serialises");
     text.push('\n');
     text
 }

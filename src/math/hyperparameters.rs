@@ -108,21 +108,38 @@ impl Default for SliceSettings {
     }
 }
 
+/// A long computation stopped early because `stop` said so (checked between its sweeps).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Interrupted;
+
+/// Never asks a computation to stop.
+pub fn never() -> bool {
+    false
+}
+
 /// Advances each chain by `sweeps` slice-sampling sweeps, in parallel. Chain `i` draws from its
 /// own random stream derived from `seed` and `i`, so the result does not depend on scheduling.
+/// `stop` is asked before every sweep; once it says so, the chains are left part-way and the
+/// result is [`Interrupted`].
 pub fn advance_chains(
     posterior: &Posterior<'_>,
     chains: &mut [Vec<f64>],
     sweeps: usize,
     settings: SliceSettings,
     seed: u64,
-) {
+    stop: &(dyn Fn() -> bool + Sync),
+) -> Result<(), Interrupted> {
+    let interrupted = std::sync::atomic::AtomicBool::new(false);
     chains.par_iter_mut().enumerate().for_each(|(i, theta)| {
         let mut rng = seeded_rng(&[seed, i as u64]);
         let widths = vec![settings.width; theta.len()];
         let mut log_density = |t: &[f64]| posterior.log_density(t);
         let mut logp = log_density(theta);
         for _ in 0..sweeps {
+            if stop() {
+                interrupted.store(true, std::sync::atomic::Ordering::Relaxed);
+                return;
+            }
             logp = slice::sweep(
                 theta,
                 logp,
@@ -133,11 +150,20 @@ pub fn advance_chains(
             );
         }
     });
+    match interrupted.into_inner() {
+        true => Err(Interrupted),
+        false => Ok(()),
+    }
 }
 
 /// The posterior mode: a short slice-sampling run explores, the best state visited is refined by
-/// compass search.
-pub fn maximum_a_posteriori(posterior: &Posterior<'_>, start: &[f64], seed: u64) -> Vec<f64> {
+/// compass search. `stop` is asked between sweeps and rounds (see [`advance_chains`]).
+pub fn maximum_a_posteriori(
+    posterior: &Posterior<'_>,
+    start: &[f64],
+    seed: u64,
+    stop: &(dyn Fn() -> bool + Sync),
+) -> Result<Vec<f64>, Interrupted> {
     let mut rng = seeded_rng(&[seed, u64::MAX]);
     let settings = SliceSettings::default();
     let widths = vec![settings.width; start.len()];
@@ -146,6 +172,9 @@ pub fn maximum_a_posteriori(posterior: &Posterior<'_>, start: &[f64], seed: u64)
     let mut logp = log_density(&theta);
     let mut best = (theta.clone(), logp);
     for _ in 0..30 {
+        if stop() {
+            return Err(Interrupted);
+        }
         logp = slice::sweep(
             &mut theta,
             logp,
@@ -159,14 +188,21 @@ pub fn maximum_a_posteriori(posterior: &Posterior<'_>, start: &[f64], seed: u64)
         }
     }
     let (lo, hi) = posterior.bounds(start.len() - 1);
+    // Once stopped, every point is worthless: the search ends in a few cheap rounds.
     let mut batch = |points: &[Vec<f64>]| -> Vec<f64> {
+        if stop() {
+            return vec![f64::NEG_INFINITY; points.len()];
+        }
         points
             .par_iter()
             .map(|t| posterior.log_density(t))
             .collect()
     };
     let refined = compass_search(&mut batch, vec![best], &lo, &hi, 0.5, 1e-4, 200);
-    refined.into_iter().next().expect("one start").0
+    if stop() {
+        return Err(Interrupted);
+    }
+    Ok(refined.into_iter().next().expect("one start").0)
 }
 
 #[cfg(test)]
@@ -207,13 +243,29 @@ mod tests {
             prior: Prior::default(),
         };
         let start = prior_mean(2, &posterior.prior);
-        let map = maximum_a_posteriori(&posterior, &start, 5);
+        let map = maximum_a_posteriori(&posterior, &start, 5, &never).unwrap();
         let map_logp = posterior.log_density(&map);
         let mut chains = vec![start; 10];
-        advance_chains(&posterior, &mut chains, 50, SliceSettings::default(), 6);
+        advance_chains(
+            &posterior,
+            &mut chains,
+            50,
+            SliceSettings::default(),
+            6,
+            &never,
+        )
+        .unwrap();
         let mut logps = Vec::new();
         for s in 0..50 {
-            advance_chains(&posterior, &mut chains, 1, SliceSettings::default(), 60 + s);
+            advance_chains(
+                &posterior,
+                &mut chains,
+                1,
+                SliceSettings::default(),
+                60 + s,
+                &never,
+            )
+            .unwrap();
             logps.extend(chains.iter().map(|t| posterior.log_density(t)));
         }
         logps.sort_by(f64::total_cmp);
@@ -242,7 +294,15 @@ mod tests {
         // Long fresh run: 10 chains x 400 sweeps, the first 100 of each discarded.
         let mut long = Vec::new();
         let mut chains = vec![prior_mean(2, &prior); 10];
-        advance_chains(&posterior, &mut chains, 100, SliceSettings::default(), 1);
+        advance_chains(
+            &posterior,
+            &mut chains,
+            100,
+            SliceSettings::default(),
+            1,
+            &never,
+        )
+        .unwrap();
         for s in 0..300 {
             advance_chains(
                 &posterior,
@@ -250,7 +310,9 @@ mod tests {
                 1,
                 SliceSettings::default(),
                 100 + s,
-            );
+                &never,
+            )
+            .unwrap();
             long.extend(chains.iter().cloned());
         }
 
@@ -265,7 +327,15 @@ mod tests {
                 prior,
             };
             let sweeps = if n == 20 { 100 } else { 1 };
-            advance_chains(&p, &mut warm, sweeps, SliceSettings::default(), n as u64);
+            advance_chains(
+                &p,
+                &mut warm,
+                sweeps,
+                SliceSettings::default(),
+                n as u64,
+                &never,
+            )
+            .unwrap();
         }
 
         // 100 nearly independent warm draws: the standard error of their mean is sd / 10, so a

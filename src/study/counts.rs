@@ -2,6 +2,11 @@
 
 use super::trial::{TrialOrigin, TrialState};
 
+/// The most trials a study holds (asked and imported). The model's cost grows with the cube of
+/// its observations: at 1000, one ask with the default MCMC model takes seconds on two cores;
+/// far beyond, an ask would take longer than a client waits. A budget is at most this.
+pub const MAX_TRIALS: u64 = 1000;
+
 /// A study's trials counted by state, and those handed out by ask.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct TrialCounts {

@@ -1,6 +1,8 @@
 //! The optimisation engine of one study: from settings and observations to the next points,
 //! the incumbents and predictions. Synchronous and free of I/O; all points are in the unit cube.
 
+use std::sync::Arc;
+
 use faer::Mat;
 use rand::RngExt;
 use rayon::prelude::*;
@@ -14,7 +16,8 @@ use crate::math::acquisition::SigmaPoints;
 use crate::math::design::latin_hypercube;
 use crate::math::gp::GaussianProcess;
 use crate::math::hyperparameters::{
-    Posterior, Prior, SliceSettings, advance_chains, kernel_of, maximum_a_posteriori, prior_mean,
+    Interrupted, Posterior, Prior, SliceSettings, advance_chains, kernel_of, maximum_a_posteriori,
+    prior_mean,
 };
 use crate::math::kernel::PairwiseDifferences;
 use crate::math::lattice::unscented_lattice_stage;
@@ -126,7 +129,20 @@ pub enum EngineError {
     Contract(String),
     #[error("the engine panicked: {0}")]
     Panicked(String),
+    /// The call was asked to stop (its time ran out, or the server is shutting down).
+    #[error("the engine call was stopped before it finished")]
+    Interrupted,
 }
+
+impl From<Interrupted> for EngineError {
+    fn from(_: Interrupted) -> Self {
+        EngineError::Interrupted
+    }
+}
+
+/// Asked between the steps of a long engine call; once it answers true the call stops and
+/// fails with [`EngineError::Interrupted`], leaving the engine as it was before the call.
+pub type Stop = Arc<dyn Fn() -> bool + Send + Sync>;
 
 /// Seed-stream tags, so that each use of randomness draws from its own stream.
 const STREAM_DESIGN: u64 = 1;
@@ -150,6 +166,7 @@ pub struct Engine {
     separation: Separation,
     maximiser: MaximiserSettings,
     fitted: Option<Fitted>,
+    stop: Stop,
 }
 
 /// Outputs are standardised before modelling: y_std = (y - mean) / scale.
@@ -221,6 +238,7 @@ impl Engine {
             separation,
             maximiser: MaximiserSettings::default(),
             fitted: None,
+            stop: Arc::new(|| false),
         })
     }
 
@@ -228,6 +246,11 @@ impl Engine {
     pub fn with_maximiser(mut self, maximiser: MaximiserSettings) -> Self {
         self.maximiser = maximiser;
         self
+    }
+
+    /// Sets what long calls ask between their steps (see [`Stop`]); by default they never stop.
+    pub fn set_stop(&mut self, stop: Stop) {
+        self.stop = stop;
     }
 
     pub fn dims(&self) -> usize {
@@ -387,6 +410,7 @@ impl Engine {
             .into_iter()
             .map(<[f64]>::to_vec)
             .collect();
+        let stop = self.stop.clone();
         let fitted = self.fit(observations)?;
         let target = fitted.improvement_target;
         let fantasised;
@@ -397,7 +421,11 @@ impl Engine {
             &fantasised
         };
         let excluded = |x: &[f64]| kept_off.iter().any(|p| separation.too_close(p, x));
+        // Once stopped, every point is worthless: the local search ends in a few cheap rounds.
         let mut acquisition = |batch: &[Vec<f64>]| -> Vec<f64> {
+            if stop() {
+                return vec![f64::NEG_INFINITY; batch.len()];
+            }
             let pts = to_matrix(batch, dims);
             let mut values = match strategy {
                 Strategy::Bo => mixture.expected_improvement(pts.as_ref(), target),
@@ -473,7 +501,7 @@ impl Engine {
             noise_variance,
             prior: Prior::default(),
         };
-        let thetas = self.hyperparameters(&posterior, n);
+        let thetas = self.hyperparameters(&posterior, n)?;
         let particles: Vec<GaussianProcess> = thetas
             .par_iter()
             .filter_map(|t| {
@@ -516,7 +544,12 @@ impl Engine {
 
     /// The hyperparameter particles for `n` observations, advancing the saved chain when the data
     /// grew since it was last advanced.
-    fn hyperparameters(&mut self, posterior: &Posterior<'_>, n: usize) -> Vec<Vec<f64>> {
+    fn hyperparameters(
+        &mut self,
+        posterior: &Posterior<'_>,
+        n: usize,
+    ) -> Result<Vec<Vec<f64>>, EngineError> {
+        let stop = self.stop.clone();
         let seed = mix_seed(&[self.settings.seed, STREAM_CHAIN, n as u64]);
         let start = prior_mean(self.dims, &posterior.prior);
         let usable = |c: &ChainState, m: usize| {
@@ -529,7 +562,7 @@ impl Engine {
             } => {
                 let mut t: Vec<f64> = length_scales.iter().map(|l| l.ln()).collect();
                 t.push(signal_variance.ln());
-                return vec![t];
+                return Ok(vec![t]);
             }
             Hyperparameters::Mcmc {
                 particles,
@@ -550,7 +583,8 @@ impl Engine {
                         sweeps,
                         SliceSettings::default(),
                         seed,
-                    );
+                        &*stop,
+                    )?;
                 }
                 chains
             }
@@ -561,7 +595,7 @@ impl Engine {
                         .as_ref()
                         .filter(|c| usable(c, 1))
                         .map_or(start, |c| c.particles[0].clone());
-                    vec![maximum_a_posteriori(posterior, &from, seed)]
+                    vec![maximum_a_posteriori(posterior, &from, seed, &*stop)?]
                 }
             },
         };
@@ -569,7 +603,7 @@ impl Engine {
             observations: n,
             particles: thetas.clone(),
         });
-        thetas
+        Ok(thetas)
     }
 }
 

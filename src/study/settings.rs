@@ -133,81 +133,177 @@ impl EngineSettings {
     }
 }
 
-/// Why settings are unusable.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum SettingsError {
-    #[error("input_noise has {got} entries, the study has {dims} parameters")]
-    InputNoiseLength { got: usize, dims: usize },
-    #[error("input_noise must be finite and non-negative")]
-    InputNoise,
-    #[error("sigma_point_k must be finite and non-negative")]
-    SigmaPointK,
-    #[error("observation_noise must be finite and positive")]
-    ObservationNoise,
-    #[error("collision penalty lambda must be finite and non-negative")]
-    Lambda,
-    #[error("MCMC needs at least one particle")]
-    Particles,
-    #[error("min_separation must be finite and non-negative")]
-    MinSeparation,
-    #[error(
-        "fixed hyperparameters need {dims} positive length-scales and a positive signal variance"
-    )]
-    FixedHyperparameters { dims: usize },
+/// The bounds of every numeric setting, each with its reason. They keep what one study can
+/// cost (memory, and the engine's work per ask) bounded whatever a client asks for.
+pub mod bounds {
+    /// Latin hypercube points served first. The design is built in memory on the first ask
+    /// (8 bytes a coordinate: 1000 points of 16 parameters are 128 KB); a design of more points
+    /// than a study may hold would never be finished. The paper uses 20.
+    pub const INITIAL_DESIGN: usize = crate::study::counts::MAX_TRIALS as usize;
+    /// MCMC chains. Each particle is a Gaussian process with its own Cholesky factor (8 MB at
+    /// 1000 observations) and its own likelihood evaluations; the reference keeps 10.
+    pub const PARTICLES: usize = 64;
+    /// Slice-sampling sweeps of the first fit: each is about six likelihood evaluations (a
+    /// Cholesky factorisation each) per hyperparameter and particle; the reference burns in 100.
+    pub const BURN_IN: usize = 2000;
+    /// Sweeps per refit; the default is 1.
+    pub const SWEEPS: usize = 100;
+    /// Input noise, a standard deviation in unit-cube units: beyond the whole range it says
+    /// nothing more (the paper's is 0.03).
+    pub const INPUT_NOISE: f64 = 1.0;
+    /// The unscented transform's k: the sigma points sit sqrt(d + k) standard deviations out;
+    /// the paper's is 1.
+    pub const SIGMA_POINT_K: f64 = 100.0;
+    /// Observation noise (a standard deviation, in quality units), in (0, this]: the same bound
+    /// as a quality's (see [`crate::study::outcome::MAX_QUALITY`]).
+    pub const OBSERVATION_NOISE: f64 = crate::study::outcome::MAX_QUALITY;
+    /// The penalty's lambda: exp(-100 n) is 0 for every collision already.
+    pub const LAMBDA: f64 = 100.0;
+    /// Separation, in input-noise standard deviations: 10 keeps suggestions a third of the
+    /// range apart with the paper's noise; more leaves no room for a search.
+    pub const MIN_SEPARATION: f64 = 10.0;
+    /// The stagnation guard's limit: at most the trials a study may hold.
+    pub const STAGNATION_JUMP: usize = crate::study::counts::MAX_TRIALS as usize;
+    /// Fixed length-scales in unit-cube units: from a thousandth of the range to a thousand
+    /// ranges (the MCMC's own range is 0.005 to 20).
+    pub const LENGTH_SCALE: (f64, f64) = (1e-3, 1e3);
+    /// A fixed signal variance, on standardised outputs (the MCMC's own range is 1e-3 to 1e3).
+    pub const SIGNAL_VARIANCE: (f64, f64) = (1e-6, 1e6);
 }
 
-/// Validates settings for a `dims`-dimensional study.
-pub fn validate(dims: usize, s: &EngineSettings) -> Result<(), SettingsError> {
-    if s.input_noise.len() != dims {
-        return Err(SettingsError::InputNoiseLength {
-            got: s.input_noise.len(),
-            dims,
-        });
-    }
-    if !s.input_noise.iter().all(|v| v.is_finite() && *v >= 0.0) {
-        return Err(SettingsError::InputNoise);
-    }
-    if !(s.sigma_point_k.is_finite() && s.sigma_point_k >= 0.0) {
-        return Err(SettingsError::SigmaPointK);
-    }
-    if !(s.observation_noise.is_finite() && s.observation_noise > 0.0) {
-        return Err(SettingsError::ObservationNoise);
-    }
-    let lambda = s.collision_penalty.lambda;
-    if !(lambda.is_finite() && lambda >= 0.0) {
-        return Err(SettingsError::Lambda);
-    }
-    if !(s.min_separation.is_finite() && s.min_separation >= 0.0) {
-        return Err(SettingsError::MinSeparation);
-    }
-    match &s.hyperparameters {
-        Hyperparameters::Mcmc { particles, .. } if *particles == 0 => Err(SettingsError::Particles),
-        Hyperparameters::Fixed {
-            length_scales,
-            signal_variance,
-        } if length_scales.len() != dims
-            || !length_scales.iter().all(|l| l.is_finite() && *l > 0.0)
-            || !(signal_variance.is_finite() && *signal_variance > 0.0) =>
-        {
-            Err(SettingsError::FixedHyperparameters { dims })
-        }
-        _ => Ok(()),
-    }
+/// Why settings are unusable: the request's field and the rule it breaks.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field} {rule}, got {got}")]
+pub struct SettingsError {
+    pointer: &'static str,
+    field: &'static str,
+    rule: String,
+    got: String,
 }
 
 impl SettingsError {
-    /// The JSON pointer of the create request's field at fault.
-    pub fn pointer(&self) -> &'static str {
-        match self {
-            SettingsError::InputNoiseLength { .. } | SettingsError::InputNoise => "/input_noise",
-            SettingsError::SigmaPointK => "/sigma_point_k",
-            SettingsError::ObservationNoise => "/observation_noise",
-            SettingsError::Lambda => "/collision_penalty/lambda",
-            SettingsError::Particles => "/hyperparameters/particles",
-            SettingsError::MinSeparation => "/min_separation",
-            SettingsError::FixedHyperparameters { .. } => "/hyperparameters",
+    fn new(pointer: &'static str, rule: impl Into<String>, got: impl std::fmt::Display) -> Self {
+        Self {
+            pointer,
+            field: pointer.rsplit('/').next().unwrap_or(pointer),
+            rule: rule.into(),
+            got: got.to_string(),
         }
     }
+
+    /// The JSON pointer of the create request's field at fault.
+    pub fn pointer(&self) -> &'static str {
+        self.pointer
+    }
+}
+
+/// `value` in `[low, high]`, or the error for `pointer`.
+fn within(pointer: &'static str, value: f64, low: f64, high: f64) -> Result<(), SettingsError> {
+    if (low..=high).contains(&value) {
+        return Ok(());
+    }
+    Err(SettingsError::new(
+        pointer,
+        format!("must be a number from {low} to {high}"),
+        value,
+    ))
+}
+
+/// A count in `[min, max]`, or the error for `pointer`.
+fn count(pointer: &'static str, value: usize, min: usize, max: usize) -> Result<(), SettingsError> {
+    if (min..=max).contains(&value) {
+        return Ok(());
+    }
+    Err(SettingsError::new(
+        pointer,
+        format!("must be a whole number from {min} to {max}"),
+        value,
+    ))
+}
+
+/// Checks settings for a `dims`-dimensional study against [`bounds`].
+pub fn validate(dims: usize, s: &EngineSettings) -> Result<(), SettingsError> {
+    let per_parameter = |pointer, n: usize| {
+        if n == dims {
+            return Ok(());
+        }
+        Err(SettingsError::new(
+            pointer,
+            format!("must have one entry per parameter ({dims})"),
+            format!("{n} entries"),
+        ))
+    };
+    per_parameter("/input_noise", s.input_noise.len())?;
+    for sd in &s.input_noise {
+        within("/input_noise", *sd, 0.0, bounds::INPUT_NOISE)?;
+    }
+    within(
+        "/sigma_point_k",
+        s.sigma_point_k,
+        0.0,
+        bounds::SIGMA_POINT_K,
+    )?;
+    count(
+        "/initial_design",
+        s.initial_design,
+        0,
+        bounds::INITIAL_DESIGN,
+    )?;
+    let noise = s.observation_noise;
+    if !(noise > 0.0 && noise <= bounds::OBSERVATION_NOISE) {
+        return Err(SettingsError::new(
+            "/observation_noise",
+            format!(
+                "must be positive and at most {:e}",
+                bounds::OBSERVATION_NOISE
+            ),
+            noise,
+        ));
+    }
+    let lambda = s.collision_penalty.lambda;
+    within("/collision_penalty/lambda", lambda, 0.0, bounds::LAMBDA)?;
+    within(
+        "/min_separation",
+        s.min_separation,
+        0.0,
+        bounds::MIN_SEPARATION,
+    )?;
+    count(
+        "/stagnation_jump",
+        s.stagnation_jump,
+        0,
+        bounds::STAGNATION_JUMP,
+    )?;
+    match &s.hyperparameters {
+        Hyperparameters::Mcmc {
+            particles,
+            burn_in,
+            sweeps,
+        } => {
+            count(
+                "/hyperparameters/particles",
+                *particles,
+                1,
+                bounds::PARTICLES,
+            )?;
+            count("/hyperparameters/burn_in", *burn_in, 0, bounds::BURN_IN)?;
+            count("/hyperparameters/sweeps", *sweeps, 0, bounds::SWEEPS)?;
+        }
+        Hyperparameters::Map => {}
+        Hyperparameters::Fixed {
+            length_scales,
+            signal_variance,
+        } => {
+            per_parameter("/hyperparameters/length_scales", length_scales.len())?;
+            let (lo, hi) = bounds::LENGTH_SCALE;
+            for l in length_scales {
+                within("/hyperparameters/length_scales", *l, lo, hi)?;
+            }
+            let (lo, hi) = bounds::SIGNAL_VARIANCE;
+            within("/hyperparameters/signal_variance", *signal_variance, lo, hi)?;
+        }
+    }
+    Ok(())
 }
 
 /// Input noise as a request gives it: one standard deviation for every parameter, or one each.

@@ -98,7 +98,7 @@ pub enum Hyperparameters {
         sweeps: Option<u32>,
     },
     /// The posterior mode.
-    Map,
+    Map {},
     /// Fixed length-scales (unit-cube units, one per parameter) and signal variance.
     Fixed {
         length_scales: Vec<f64>,
@@ -268,7 +268,7 @@ pub enum Outcome {
     /// The parameters made the trial impossible to evaluate; left out of the model.
     Failed { reason: String },
     /// Given up for reasons unrelated to the parameters; never modelled.
-    Abandoned,
+    Abandoned {},
 }
 
 /// One evaluation of the objective.

@@ -1,0 +1,604 @@
+//! Requests a hostile or careless client sends, against the real binary: none kills, hangs or
+//! poisons the server. Each gets a 4xx problem body, changes nothing stored, and leaves the
+//! server answering `/healthz`.
+
+mod common;
+
+use std::io::{Read, Write};
+use std::net::TcpStream;
+use std::time::{Duration, Instant};
+
+use common::Binary;
+use serde_json::{Value, json};
+use ubo::wire::{Problem, Study};
+
+/// A raw request's status and problem body (if any), with extra headers.
+async fn send(
+    server: &Binary,
+    method: &str,
+    path: &str,
+    body: Option<&str>,
+    headers: &[(&str, &str)],
+) -> (u16, Option<Problem>) {
+    let method = reqwest::Method::from_bytes(method.as_bytes()).unwrap();
+    let mut request = server
+        .client
+        .http()
+        .request(method, server.client.url(path));
+    if let Some(body) = body {
+        request = request
+            .header("content-type", "application/json")
+            .body(body.to_owned());
+    }
+    for (k, v) in headers {
+        request = request.header(*k, *v);
+    }
+    let response = request.send().await.expect("an answer");
+    let status = response.status().as_u16();
+    let problem = response
+        .text()
+        .await
+        .ok()
+        .and_then(|t| serde_json::from_str::<Problem>(&t).ok());
+    (status, problem)
+}
+
+/// The refusal a request must get: its status, problem type and, for a 422, a pointer.
+async fn refused(
+    server: &Binary,
+    path: &str,
+    body: &str,
+    status: u16,
+    kind: &str,
+    pointer: Option<&str>,
+) -> Problem {
+    let (got, problem) = send(server, "POST", path, Some(body), &[]).await;
+    let problem = problem.unwrap_or_else(|| panic!("no problem body for {body:.200}"));
+    assert_eq!(got, status, "{body:.200}: {problem:?}");
+    assert_eq!(problem.kind, format!("/problems/{kind}"), "{body:.200}");
+    if let Some(pointer) = pointer {
+        assert!(
+            problem.errors.iter().any(|e| e.pointer == pointer),
+            "{body:.200}: no error at {pointer}: {:?}",
+            problem.errors
+        );
+    }
+    problem
+}
+
+/// Everything stored, as the API shows it.
+async fn snapshot(server: &Binary) -> String {
+    let studies: Value = server.get("/v1/studies?limit=1000").await;
+    let mut all = studies.to_string();
+    for s in studies["items"].as_array().unwrap() {
+        let trials: Value = server
+            .get(&format!("/v1/studies/{}/trials?limit=1000", s["id"]))
+            .await;
+        all.push_str(&trials.to_string());
+    }
+    all
+}
+
+async fn alive(server: &Binary) {
+    let health = server.client.health().await.expect("/healthz answers");
+    assert_eq!(health.status, "ok");
+}
+
+fn study(extra: Value) -> String {
+    let mut s = json!({"name": "s", "parameters": [{"name": "x", "low": 0, "high": 1}]});
+    for (k, v) in extra.as_object().unwrap() {
+        s[k] = v.clone();
+    }
+    s.to_string()
+}
+
+/// Cases 1 to 3 and 6: settings, bounds, names and bodies beyond what the server takes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn unbounded_settings_names_and_bodies_are_refused_and_change_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Binary::start(&dir.path().join("ubo.db"), &[]).await;
+    let kept: Study = server
+        .post(
+            "/v1/studies",
+            serde_json::from_str(&study(json!({"initial_design": 2}))).unwrap(),
+        )
+        .await;
+    let before = snapshot(&server).await;
+    let s = "/v1/studies";
+    let cases: Vec<(Value, &str)> = vec![
+        (
+            json!({"initial_design": 4_294_967_295u64}),
+            "/initial_design",
+        ),
+        (json!({"initial_design": 1_000_001}), "/initial_design"),
+        (
+            json!({"hyperparameters": {"mode": "mcmc", "burn_in": 4_000_000_000u64}}),
+            "/hyperparameters/burn_in",
+        ),
+        (
+            json!({"hyperparameters": {"mode": "mcmc", "particles": 4_000_000_000u64}}),
+            "/hyperparameters/particles",
+        ),
+        (
+            json!({"hyperparameters": {"mode": "mcmc", "particles": 0}}),
+            "/hyperparameters/particles",
+        ),
+        (
+            json!({"hyperparameters": {"mode": "mcmc", "sweeps": 4_000_000_000u64}}),
+            "/hyperparameters/sweeps",
+        ),
+        (json!({"budget": 4_000_000_000u64}), "/budget"),
+        (json!({"input_noise": 2.0}), "/input_noise"),
+        (json!({"sigma_point_k": 1e9}), "/sigma_point_k"),
+        (json!({"observation_noise": 1e200}), "/observation_noise"),
+        (
+            json!({"collision_penalty": {"lambda": 1e9}}),
+            "/collision_penalty/lambda",
+        ),
+        (json!({"min_separation": 1e9}), "/min_separation"),
+        (
+            json!({"stagnation_jump": 4_000_000_000u64}),
+            "/stagnation_jump",
+        ),
+        (
+            json!({"parameters": [{"name": "x", "low": -1e308, "high": 1e308}]}),
+            "/parameters/x",
+        ),
+        (
+            json!({"parameters": [{"name": "x", "low": 1e10, "high": 1e10 + 1e-3}]}),
+            "/parameters/x",
+        ),
+        (
+            json!({"parameters": [{"name": "a\u{0}b", "low": 0, "high": 1}]}),
+            "/parameters/0/name",
+        ),
+        (
+            json!({"parameters": [{"name": "x".repeat(100_000), "low": 0, "high": 1}]}),
+            "/parameters/0/name",
+        ),
+        (json!({"name": "s\u{0}"}), "/name"),
+    ];
+    for (extra, pointer) in cases {
+        refused(
+            &server,
+            s,
+            &study(extra),
+            422,
+            "invalid-request",
+            Some(pointer),
+        )
+        .await;
+        alive(&server).await;
+    }
+    let ask = format!("/v1/studies/{}/ask", kept.id);
+    // A JSON array is not a request body, however its items line up with the fields.
+    refused(
+        &server,
+        &ask,
+        r#"[1, "c"]"#,
+        422,
+        "invalid-request",
+        Some(""),
+    )
+    .await;
+    refused(&server, &ask, r#""ask""#, 422, "invalid-request", Some("")).await;
+    refused(
+        &server,
+        &ask,
+        r#"{"count": 0}"#,
+        422,
+        "invalid-request",
+        Some("/count"),
+    )
+    .await;
+    refused(
+        &server,
+        &ask,
+        r#"{"client_id": "a\u0000"}"#,
+        422,
+        "invalid-request",
+        Some("/client_id"),
+    )
+    .await;
+    let (status, problem) = send(&server, "GET", "/v1/studies?limit=0", None, &[]).await;
+    assert_eq!(
+        (status, problem.unwrap().kind.as_str()),
+        (422, "/problems/invalid-request")
+    );
+    assert_eq!(
+        snapshot(&server).await,
+        before,
+        "a refused request changed nothing"
+    );
+    // The bounds themselves are accepted.
+    let edge = study(json!({
+        "initial_design": 1000, "budget": 1000, "seed": u64::MAX,
+        "hyperparameters": {"mode": "mcmc", "particles": 64, "burn_in": 2000, "sweeps": 100},
+        "parameters": [{"name": "x".repeat(128), "low": -1e300, "high": 1e300}]
+    }));
+    let (status, _) = send(&server, "POST", s, Some(&edge), &[]).await;
+    assert_eq!(status, 201);
+    alive(&server).await;
+}
+
+/// A study stored before the bounds existed, with settings beyond them (written straight into
+/// the database, as an older server would have): engine calls on it are refused with a 409
+/// that says why; its trials stay readable and tellable; the server lives.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stored_study_beyond_the_bounds_is_refused_not_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("ubo.db");
+    {
+        let server = Binary::start(&db, &[]).await;
+        let _: Study = server
+            .post(
+                "/v1/studies",
+                serde_json::from_str(&study(json!({"initial_design": 2}))).unwrap(),
+            )
+            .await;
+        server.kill();
+    }
+    let pool = sqlx::SqlitePool::connect(&format!("sqlite:{}", db.display()))
+        .await
+        .unwrap();
+    for (field, value) in [
+        ("initial_design", "4294967295"),
+        ("hyperparameters.burn_in", "4000000000"),
+    ] {
+        sqlx::query(
+            "INSERT INTO studies (name, parameters, settings)
+             SELECT 'old ' || ?, parameters, json_set(settings, '$.' || ?, json(?)) FROM studies WHERE id = 1",
+        )
+        .bind(field)
+        .bind(field)
+        .bind(value)
+        .execute(&pool)
+        .await
+        .unwrap();
+    }
+    pool.close().await;
+    let server = Binary::start(&db, &[]).await;
+    for id in [2, 3] {
+        refused(
+            &server,
+            &format!("/v1/studies/{id}/ask"),
+            "{}",
+            409,
+            "settings-out-of-bounds",
+            None,
+        )
+        .await;
+        let (status, problem) =
+            send(&server, "GET", &format!("/v1/studies/{id}/best"), None, &[]).await;
+        assert_eq!(
+            status, 200,
+            "no observation: best needs no engine {problem:?}"
+        );
+        let import = r#"{"parameters": {"x": 0.5}, "outcome": {"kind": "quality", "value": 1.0}}"#;
+        let (status, _) = send(
+            &server,
+            "POST",
+            &format!("/v1/studies/{id}/trials"),
+            Some(import),
+            &[],
+        )
+        .await;
+        assert_eq!(status, 201, "a told observation is never lost");
+        let (status, problem) =
+            send(&server, "GET", &format!("/v1/studies/{id}/best"), None, &[]).await;
+        assert_eq!(status, 409, "{problem:?}");
+        let problem = problem.unwrap();
+        assert_eq!(problem.kind, "/problems/settings-out-of-bounds");
+        assert!(problem.detail.contains("from 0 to"), "{}", problem.detail);
+        alive(&server).await;
+    }
+}
+
+/// Case 4: qualities whose squares overflow are refused with the usable range; nothing stored
+/// moves, and the model stays finite.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn qualities_the_model_cannot_represent_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Binary::start(&dir.path().join("ubo.db"), &[]).await;
+    let s: Study = server
+        .post(
+            "/v1/studies",
+            serde_json::from_str(&study(json!({"initial_design": 3}))).unwrap(),
+        )
+        .await;
+    let asked: Value = server
+        .post(&format!("/v1/studies/{}/ask", s.id), json!({"count": 3}))
+        .await;
+    let before = snapshot(&server).await;
+    for (i, value) in ["1e200", "2e200", "-3e101"].iter().enumerate() {
+        let trial = &asked["trials"][i]["id"];
+        let body = format!(r#"{{"outcome": {{"kind": "quality", "value": {value}}}}}"#);
+        let problem = refused(
+            &server,
+            &format!("/v1/studies/{}/trials/{trial}/tell", s.id),
+            &body,
+            422,
+            "invalid-request",
+            Some("/outcome/value"),
+        )
+        .await;
+        assert!(
+            problem.detail.contains("1e100"),
+            "the usable range: {}",
+            problem.detail
+        );
+    }
+    let import = r#"{"parameters": {"x": 0.5}, "outcome": {"kind": "quality", "value": 1e200}}"#;
+    refused(
+        &server,
+        &format!("/v1/studies/{}/trials", s.id),
+        import,
+        422,
+        "invalid-request",
+        Some("/outcome/value"),
+    )
+    .await;
+    assert_eq!(snapshot(&server).await, before);
+    // At the bound the model is finite.
+    for (i, value) in [1e100, -1e100, 5e99].iter().enumerate() {
+        let trial = asked["trials"][i]["id"].as_i64().unwrap();
+        let _: Value = server
+            .post(
+                &format!("/v1/studies/{}/trials/{trial}/tell", s.id),
+                json!({"outcome": {"kind": "quality", "value": value}}),
+            )
+            .await;
+    }
+    let predicted: Value = server
+        .post(
+            &format!("/v1/studies/{}/predict", s.id),
+            json!({"points": [{"x": 0.3}]}),
+        )
+        .await;
+    let p = &predicted["predictions"][0];
+    for key in ["mean", "std", "ei", "uei"] {
+        assert!(p[key].as_f64().is_some_and(f64::is_finite), "{key}: {p}");
+    }
+    let best: Value = server.get(&format!("/v1/studies/{}/best", s.id)).await;
+    assert!(
+        best["unscented"]["value"]
+            .as_f64()
+            .is_some_and(f64::is_finite),
+        "{best}"
+    );
+    alive(&server).await;
+}
+
+/// Case 5: a 422 whose list of errors would be huge keeps its type; the list is cut with a
+/// count.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn problem_bodies_keep_their_type_at_any_size() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Binary::start(&dir.path().join("ubo.db"), &[]).await;
+    let long = "d".repeat(100_000);
+    let body = json!({"name": "d", "parameters": [
+        {"name": long, "low": 0, "high": 1}, {"name": long, "low": 0, "high": 1}]});
+    refused(
+        &server,
+        "/v1/studies",
+        &body.to_string(),
+        422,
+        "invalid-request",
+        Some("/parameters/0/name"),
+    )
+    .await;
+    let s: Study = server
+        .post(
+            "/v1/studies",
+            serde_json::from_str(&study(json!({}))).unwrap(),
+        )
+        .await;
+    let mut parameters: serde_json::Map<String, Value> =
+        (0..60_000).map(|i| (format!("p{i}"), json!(0.5))).collect();
+    parameters.insert("x".into(), json!(0.5));
+    let import = json!({"parameters": parameters, "outcome": {"kind": "abandoned"}});
+    let problem = refused(
+        &server,
+        &format!("/v1/studies/{}/trials", s.id),
+        &import.to_string(),
+        422,
+        "invalid-request",
+        None,
+    )
+    .await;
+    assert_eq!(problem.errors.len(), 51, "50 errors and a count");
+    assert!(
+        problem.errors[50].detail.contains("59950 more"),
+        "{:?}",
+        problem.errors[50]
+    );
+    alive(&server).await;
+}
+
+/// A TCP connection that sends the start of a request and then nothing.
+fn half_sent(port: u16) -> TcpStream {
+    let mut stream = TcpStream::connect(("127.0.0.1", port)).unwrap();
+    stream
+        .write_all(b"POST /v1/studies HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Ty")
+        .unwrap();
+    stream
+}
+
+/// Case 7: half-sent requests are cut off after the header timeout (and do not hold the
+/// connection slots), a foreign Host is refused on a loopback server, and a cross-origin call
+/// is refused unless its origin is named.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn slow_clients_foreign_hosts_and_other_origins_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Binary::start(
+        &dir.path().join("ubo.db"),
+        &[
+            "--header-timeout",
+            "1",
+            "--max-connections",
+            "3",
+            "--allowed-host",
+            "lab-pc",
+            "--cors-origin",
+            "http://dash.example:3000",
+        ],
+    )
+    .await;
+    let port: u16 = server
+        .client
+        .base()
+        .rsplit(':')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    // Three half-sent requests take every connection slot, until the header timeout ends them.
+    let mut slow: Vec<TcpStream> = (0..3).map(|_| half_sent(port)).collect();
+    let start = Instant::now();
+    alive(&server).await;
+    let waited = start.elapsed();
+    assert!(waited < Duration::from_secs(5), "served after {waited:?}");
+    for stream in &mut slow {
+        stream
+            .set_read_timeout(Some(Duration::from_secs(5)))
+            .unwrap();
+        let mut buf = Vec::new();
+        let _ = stream.read_to_end(&mut buf);
+        let text = String::from_utf8_lossy(&buf);
+        assert!(
+            text.is_empty() || text.starts_with("HTTP/1.1 408"),
+            "{text}"
+        );
+    }
+    assert!(start.elapsed() < Duration::from_secs(5));
+
+    let s: Study = server
+        .post(
+            "/v1/studies",
+            serde_json::from_str(&study(json!({}))).unwrap(),
+        )
+        .await;
+    let before = snapshot(&server).await;
+    let path = format!("/v1/studies/{}", s.id);
+    for host in ["evil.example", "evil.example:80", "127.0.0.1.evil.example"] {
+        let (status, problem) = send(&server, "GET", "/v1/studies", None, &[("host", host)]).await;
+        assert_eq!(
+            (status, problem.unwrap().kind.as_str()),
+            (403, "/problems/host-not-allowed"),
+            "{host}"
+        );
+    }
+    let (status, _) = send(
+        &server,
+        "GET",
+        "/v1/studies",
+        None,
+        &[("host", "lab-pc:8080")],
+    )
+    .await;
+    assert_eq!(status, 200, "an allowed host");
+    for origin in ["http://evil.example", "null"] {
+        let (status, problem) = send(&server, "DELETE", &path, None, &[("origin", origin)]).await;
+        assert_eq!(
+            (status, problem.unwrap().kind.as_str()),
+            (403, "/problems/origin-not-allowed"),
+            "{origin}"
+        );
+    }
+    assert_eq!(snapshot(&server).await, before, "nothing deleted");
+    // The named origin gets a preflight answer and CORS headers.
+    let dash = "http://dash.example:3000";
+    let preflight = server
+        .client
+        .http()
+        .request(reqwest::Method::OPTIONS, server.client.url(&path))
+        .header("origin", dash)
+        .header("access-control-request-method", "DELETE")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(preflight.status().as_u16(), 204);
+    assert_eq!(preflight.headers()["access-control-allow-origin"], dash);
+    let (status, _) = send(&server, "GET", &path, None, &[("origin", dash)]).await;
+    assert_eq!(status, 200);
+    alive(&server).await;
+}
+
+/// Case 2 at run time: an engine call past the server's limit stops and answers 503 (nothing
+/// stored, the server free); and SIGTERM stops the server within 5 s while an engine call runs.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn long_engine_calls_stop_at_their_limit_and_at_sigterm() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("ubo.db");
+    let heavy = json!({
+        "name": "heavy", "parameters": [{"name": "a", "low": 0, "high": 1}, {"name": "b", "low": 0, "high": 1}],
+        "initial_design": 0,
+        "hyperparameters": {"mode": "mcmc", "particles": 64, "burn_in": 2000, "sweeps": 100}
+    });
+    let import = |i: usize| {
+        let (a, b) = ((i as f64 * 0.37) % 1.0, (i as f64 * 0.61) % 1.0);
+        json!({"parameters": {"a": a, "b": b}, "outcome": {"kind": "quality", "value": (6.0 * a).sin() + b}})
+    };
+    let server = Binary::start(&db, &["--engine-timeout", "1"]).await;
+    let s: Study = server.post("/v1/studies", heavy.clone()).await;
+    for i in 0..40 {
+        let _: Value = server
+            .post(&format!("/v1/studies/{}/trials", s.id), import(i))
+            .await;
+    }
+    let before = snapshot(&server).await;
+    let start = Instant::now();
+    let problem = refused(
+        &server,
+        &format!("/v1/studies/{}/ask", s.id),
+        "{}",
+        503,
+        "engine-timeout",
+        None,
+    )
+    .await;
+    assert!(
+        start.elapsed() < Duration::from_secs(10),
+        "stopped after {:?}",
+        start.elapsed()
+    );
+    assert!(
+        problem.detail.contains("nothing was stored"),
+        "{}",
+        problem.detail
+    );
+    assert_eq!(snapshot(&server).await, before);
+    alive(&server).await;
+    server.kill();
+
+    // The same study on a server with a long limit: SIGTERM while the engine runs.
+    let mut server = Binary::start(&db, &["--engine-timeout", "600"]).await;
+    let client = server.client.clone();
+    let id = s.id;
+    let ask = tokio::spawn(async move { client.ask(id, &ubo::wire::AskRequest::default()).await });
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let start = Instant::now();
+    let status = std::process::Command::new("kill")
+        .args(["-TERM", &server.pid().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    loop {
+        if server.try_wait().unwrap().is_some() {
+            break;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(5),
+            "still running 5 s after SIGTERM"
+        );
+        tokio::time::sleep(Duration::from_millis(25)).await;
+    }
+    let answered = ask.await.unwrap();
+    assert!(
+        answered.is_err(),
+        "the interrupted ask did not succeed: {answered:?}"
+    );
+    // Nothing was lost: the study and its 40 observations are there after a restart.
+    let again = Binary::start(&db, &[]).await;
+    assert_eq!(snapshot(&again).await, before);
+}
