@@ -7,7 +7,8 @@
 //!   engine that turns a study's data into suggestions.
 //! - [`storage`]: SQLite persistence (sqlx).
 //! - [`app`]: the application service (ask, tell, engines, observation logs) over storage.
-//! - [`http`]: the REST API, on the public [`wire`] types; [`bench`]: the benchmarks.
+//! - [`http`]: the REST API, on the public [`wire`] types; [`tokens`]: API tokens and their
+//!   scopes; [`bench`]: the benchmarks.
 
 pub mod app;
 pub mod bench;
@@ -16,4 +17,5 @@ pub mod http;
 pub mod math;
 pub mod storage;
 pub mod study;
+pub mod tokens;
 pub use ubo_wire as wire;

@@ -42,11 +42,55 @@ enum Command {
         durability: DurabilityArg,
         #[command(flatten)]
         limits: Limits,
+        #[command(flatten)]
+        auth: Auth,
+    },
+    /// API tokens, in the server's database.
+    Token {
+        /// SQLite database file (the server's).
+        #[arg(long, env = "UBO_DB", default_value = "./ubo.db", global = true)]
+        db: PathBuf,
+        #[command(subcommand)]
+        command: TokenCommand,
     },
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
         bench: Bench,
+    },
+}
+
+/// Who needs a token.
+#[derive(clap::Args)]
+struct Auth {
+    /// An admin token (ubo_ and 43 characters) made at start if the database does not hold it
+    /// yet, so that a deployment can hand the same secret to the server and its clients.
+    #[arg(long, env = "UBO_BOOTSTRAP_TOKEN", hide_env_values = true)]
+    bootstrap_token: Option<String>,
+    /// Serve on a non-loopback address with no API token: anyone who can reach the port can
+    /// read, tell and delete every study.
+    #[arg(long)]
+    dangerously_allow_anyone: bool,
+}
+
+#[derive(Subcommand)]
+enum TokenCommand {
+    /// Makes a token and prints it, once (the database keeps only its hash).
+    Create {
+        /// read (GETs and predict), write (also ask, tell, heartbeat, import) or admin (also
+        /// create and delete studies and tokens).
+        #[arg(long, value_parser = ["read", "write", "admin"])]
+        scope: String,
+        /// Who or what it is for.
+        #[arg(long, default_value = "token")]
+        name: String,
+    },
+    /// Lists the tokens (never their secrets).
+    List,
+    /// Revokes a token: calls with it answer 401 from then on.
+    Revoke {
+        /// The token's id (see `ubo token list`).
+        id: i64,
     },
 }
 
@@ -133,6 +177,47 @@ async fn shutdown_signal() {
     tracing::info!("shutting down");
 }
 
+/// `ubo token ...`.
+async fn token(db: &std::path::Path, command: TokenCommand) -> anyhow::Result<()> {
+    let db = ubo::storage::Db::open(db, ubo::storage::Durability::Process).await?;
+    match command {
+        TokenCommand::Create { scope, name } => {
+            let scope = ubo::tokens::Scope::parse(&scope).expect("clap checked the scope");
+            let token = ubo::tokens::generate();
+            let record = db.create_token(&name, scope, &token.hash).await?;
+            eprintln!(
+                "token {} ('{}', {} scope); its secret, shown this once:",
+                record.id,
+                record.name,
+                scope.as_str()
+            );
+            println!("{}", token.secret);
+        }
+        TokenCommand::List => {
+            println!(
+                "{:>4}  {:<6}  {:<24}  {:<24}  name",
+                "id", "scope", "created", "revoked"
+            );
+            for t in db.tokens().await? {
+                println!(
+                    "{:>4}  {:<6}  {:<24}  {:<24}  {}",
+                    t.id,
+                    t.scope.as_str(),
+                    t.created_at,
+                    t.revoked_at.as_deref().unwrap_or("-"),
+                    t.name
+                );
+            }
+        }
+        TokenCommand::Revoke { id } => match db.revoke_token(id).await? {
+            Some(t) => eprintln!("token {} ('{}') revoked", t.id, t.name),
+            None => anyhow::bail!("there is no token {id}"),
+        },
+    }
+    db.close().await;
+    Ok(())
+}
+
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
@@ -143,8 +228,10 @@ async fn main() -> anyhow::Result<()> {
             db,
             durability,
             limits,
+            auth,
         } => {
             let listener = tokio::net::TcpListener::bind(&addr).await?;
+            let loopback = listener.local_addr()?.ip().is_loopback();
             tracing::info!(addr = %listener.local_addr()?, db = %db.display(), ?durability, "listening");
             let config = ServerConfig {
                 durability: durability.into(),
@@ -160,10 +247,13 @@ async fn main() -> anyhow::Result<()> {
                     request_timeout: seconds(limits.request_timeout),
                 },
                 engine_timeout: seconds(limits.engine_timeout),
+                open_without_tokens: loopback || auth.dangerously_allow_anyone,
+                bootstrap_token: auth.bootstrap_token,
                 ..ServerConfig::new(db)
             };
             ubo::http::serve(listener, config, shutdown_signal()).await?;
         }
+        Command::Token { db, command } => token(&db, command).await?,
         Command::Bench { bench } => match bench {
             Bench::Http(args) => ubo::bench::http::run(args).await?,
             Bench::Engine(args) => {

@@ -28,9 +28,9 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 pub use ubo_wire as wire;
 use wire::{
-    AskRequest, AskResponse, Best, Health, Id, ImportRequest, Outcome, Page, PageQuery,
-    PredictRequest, PredictResponse, Problem, Progress, Study, StudyCreate, TellRequest, Trial,
-    TrialQuery,
+    AskRequest, AskResponse, Best, CreatedToken, Health, Id, ImportRequest, Outcome, Page,
+    PageQuery, PredictRequest, PredictResponse, Problem, Progress, Study, StudyCreate, TellRequest,
+    Token, TokenCreate, TokenScope, Trial, TrialQuery,
 };
 
 /// Why a call failed.
@@ -111,7 +111,12 @@ pub type Result<T> = std::result::Result<T, Error>;
 pub struct Client {
     http: reqwest::Client,
     base: String,
+    token: Option<String>,
+    timeout: Duration,
 }
+
+/// The environment variable a client's API token comes from when none is given.
+pub const TOKEN_ENV: &str = "UBO_TOKEN";
 
 /// How long a call may take by default: a model-based ask with MCMC hyperparameters can take
 /// a while on a loaded server.
@@ -130,20 +135,59 @@ impl Client {
 
     /// As [`Client::new`], with a timeout for every call.
     pub fn with_timeout(base: impl Into<String>, timeout: Duration) -> Result<Self> {
-        let base: String = base.into();
+        Self::build(base.into(), None, timeout)
+    }
+
+    /// As [`Client::new`], with the API token of the `UBO_TOKEN` environment variable when it
+    /// is set.
+    pub fn from_env(base: impl Into<String>) -> Result<Self> {
+        let client = Self::new(base)?;
+        match std::env::var(TOKEN_ENV) {
+            Ok(token) if !token.trim().is_empty() => client.with_token(token.trim()),
+            _ => Ok(client),
+        }
+    }
+
+    /// This client sending `token` as `Authorization: Bearer` on every call.
+    pub fn with_token(self, token: impl Into<String>) -> Result<Self> {
+        Self::build(self.base, Some(token.into()), self.timeout)
+    }
+
+    fn build(base: String, token: Option<String>, timeout: Duration) -> Result<Self> {
+        let transport = |source| Error::Transport {
+            method: "-",
+            path: base.clone(),
+            source,
+        };
+        let mut headers = reqwest::header::HeaderMap::new();
+        if let Some(token) = &token {
+            let mut value = reqwest::header::HeaderValue::from_str(&format!("Bearer {token}"))
+                .map_err(|e| Error::Decode {
+                    method: "-",
+                    path: String::new(),
+                    error: format!("the token is not a header value: {e}"),
+                    body: String::new(),
+                })?;
+            value.set_sensitive(true);
+            headers.insert(reqwest::header::AUTHORIZATION, value);
+        }
         let http = reqwest::Client::builder()
             .timeout(timeout)
             .pool_idle_timeout(POOL_IDLE_TIMEOUT)
+            .default_headers(headers)
             .build()
-            .map_err(|source| Error::Transport {
-                method: "-",
-                path: base.clone(),
-                source,
-            })?;
+            .map_err(transport)?;
         Ok(Self {
             http,
             base: base.trim_end_matches('/').to_owned(),
+            token,
+            timeout,
         })
+    }
+
+    /// Whether the client sends a token.
+    pub fn has_token(&self) -> bool {
+        self.token.is_some()
     }
 
     /// The base URL.
@@ -248,6 +292,49 @@ impl Client {
         self.post(&path, &TellRequest { outcome }).await
     }
 
+    /// Extends a pending trial's lease (see the study's `lease_seconds`).
+    pub async fn heartbeat(&self, study: Id, trial: Id) -> Result<Trial> {
+        let path = format!("/v1/studies/{study}/trials/{trial}/heartbeat");
+        self.post(&path, &serde_json::json!({})).await
+    }
+
+    /// Heartbeats a trial every `every` until the returned guard is dropped (a task on the
+    /// current tokio runtime; failed heartbeats are retried at the next tick).
+    pub fn keep_alive(&self, study: Id, trial: Id, every: Duration) -> KeepAlive {
+        let client = self.clone();
+        KeepAlive(tokio::spawn(async move {
+            let mut tick = tokio::time::interval(every);
+            tick.tick().await;
+            loop {
+                tick.tick().await;
+                let _ = client.heartbeat(study, trial).await;
+            }
+        }))
+    }
+
+    /// Makes an API token (admin scope).
+    pub async fn create_token(&self, name: &str, scope: TokenScope) -> Result<CreatedToken> {
+        let request = TokenCreate {
+            name: name.to_owned(),
+            scope,
+        };
+        self.post("/v1/tokens", &request).await
+    }
+
+    /// Lists the tokens (admin scope).
+    pub async fn tokens(&self) -> Result<Vec<Token>> {
+        self.get("/v1/tokens").await
+    }
+
+    /// Revokes a token (admin scope).
+    pub async fn revoke_token(&self, token: Id) -> Result<Token> {
+        let path = format!("/v1/tokens/{token}");
+        let response = self
+            .send("DELETE", &path, self.http.delete(self.url(&path)))
+            .await?;
+        decode("DELETE", &path, response).await
+    }
+
     /// Adds a finished trial without ask.
     pub async fn import(&self, study: Id, request: &ImportRequest) -> Result<Trial> {
         self.post(&format!("/v1/studies/{study}/trials"), request)
@@ -303,6 +390,16 @@ impl Client {
             path: path.to_owned(),
             source,
         })
+    }
+}
+
+/// Heartbeats a trial while it lives (see [`Client::keep_alive`]); dropping it stops them.
+#[derive(Debug)]
+pub struct KeepAlive(tokio::task::JoinHandle<()>);
+
+impl Drop for KeepAlive {
+    fn drop(&mut self) {
+        self.0.abort();
     }
 }
 

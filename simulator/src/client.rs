@@ -3,7 +3,8 @@
 //! at a time and simulate in between.
 
 use std::future::Future;
-use std::time::Duration;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 pub use ubo_client::Error as ApiError;
@@ -15,15 +16,12 @@ pub struct Client {
 }
 
 impl Client {
-    /// A client of the server at `base` (scheme, host and port).
+    /// A client of the server at `base` (scheme, host and port), with the API token of the
+    /// `UBO_TOKEN` environment variable when it is set.
     pub fn new(base: &str) -> Result<Self> {
-        let runtime = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-            .context("starting the client's runtime")?;
         Ok(Self {
-            runtime,
-            api: ubo_client::Client::new(base)?,
+            runtime: runtime()?,
+            api: ubo_client::Client::from_env(base)?,
         })
     }
 
@@ -40,9 +38,52 @@ impl Client {
         self.runtime.block_on(call)
     }
 
+    /// Runs `work` (a simulated grasp, or a real robot's) while another thread heartbeats the
+    /// trial every `every`, so that the trial keeps its lease however long the work takes.
+    pub fn heartbeating<T>(
+        &self,
+        study: i64,
+        trial: i64,
+        every: Duration,
+        work: impl FnOnce() -> T,
+    ) -> T {
+        let done = AtomicBool::new(false);
+        std::thread::scope(|scope| {
+            scope.spawn(|| {
+                // Most work ends long before the first heartbeat is due: no runtime until then.
+                let mut runtime = None;
+                let mut due = Instant::now() + every;
+                while !done.load(Ordering::Relaxed) {
+                    std::thread::sleep(Duration::from_millis(20).min(every));
+                    if Instant::now() < due {
+                        continue;
+                    }
+                    due += every;
+                    if runtime.is_none() {
+                        runtime = self::runtime().ok();
+                    }
+                    if let Some(rt) = &runtime {
+                        let _ = rt.block_on(self.api.heartbeat(study, trial));
+                    }
+                }
+            });
+            let out = work();
+            done.store(true, Ordering::Relaxed);
+            out
+        })
+    }
+
     /// Waits until `/healthz` answers, for at most `timeout`.
     pub fn wait_healthy(&self, timeout: Duration) -> Result<()> {
         self.block(self.api.wait_healthy(timeout))
             .with_context(|| format!("server at {} never became healthy", self.api.base()))
     }
+}
+
+/// A runtime for one thread's calls.
+fn runtime() -> Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting a client runtime")
 }

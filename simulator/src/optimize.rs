@@ -20,6 +20,7 @@
 use std::collections::HashMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -472,6 +473,9 @@ pub fn run_with_progress(args: &Args, bar: &ProgressBar) -> Result<Summary> {
     };
     let sid = study.id;
     let seed = study.settings.seed;
+    // A third of the lease, so that two lost heartbeats still leave the trial held.
+    let heartbeat_every =
+        Duration::from_secs_f64(f64::from(study.settings.lease_seconds.max(1)) / 3.0);
     let strategy = study.settings.strategy;
     // This process's share: the whole budget for a new study; for a joined one, what is left
     // (others may take part of it), or --init + --iterations when it has no budget.
@@ -505,7 +509,9 @@ pub fn run_with_progress(args: &Args, bar: &ProgressBar) -> Result<Summary> {
             bail!("ask on study {sid} handed out no trial at iteration {iteration}");
         };
         let offset = sim.offset_from_unit(&trial.unit);
-        let o = sim.trial(offset, mix(seed ^ TAG_TRIAL, trial.id as u64));
+        let o = client.heartbeating(sid, trial.id, heartbeat_every, || {
+            sim.trial(offset, mix(seed ^ TAG_TRIAL, trial.id as u64))
+        });
         let (outcome, kind) = if o.collision {
             (
                 Outcome::Collision {

@@ -3,7 +3,7 @@
 use crate::storage::StorageError;
 use crate::study::counts::BudgetExhausted;
 use crate::study::engine::EngineError;
-use crate::study::{Id, Outcome, Violation};
+use crate::study::{Id, Outcome, TrialState, Violation};
 
 #[derive(Debug, thiserror::Error)]
 pub enum AppError {
@@ -49,6 +49,19 @@ pub enum AppError {
          can be read and told, but it cannot run the engine: create a new study and import them"
     )]
     SettingsOutOfBounds { study_id: Id, reason: String },
+    /// A heartbeat for a trial that is no longer held.
+    #[error(
+        "trial {trial_id} is {} (since {since}): it is no longer held, a heartbeat cannot \
+         extend it; tell its outcome all the same (a late tell is accepted) or ask again",
+        state.as_str()
+    )]
+    NotHeld {
+        trial_id: Id,
+        state: TrialState,
+        since: String,
+    },
+    #[error("there is no token {0}")]
+    TokenNotFound(Id),
     /// The study holds as many trials as a study may.
     #[error("study {study_id} holds {held} trials; a study holds at most {max}")]
     StudyFull { study_id: Id, held: u64, max: u64 },

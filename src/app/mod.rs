@@ -8,6 +8,7 @@
 
 mod engines;
 mod error;
+mod gate;
 mod observations;
 
 use std::collections::BTreeMap;
@@ -16,11 +17,13 @@ use std::time::Duration;
 
 pub use engines::{DEFAULT_ENGINE_TIMEOUT, ENGINE_POOL_CAPACITY, EngineLimits, EnginePool};
 pub use error::AppError;
+pub use gate::{Denied, Gate};
 pub use observations::{ObservationLog, StudyData};
 
 use crate::storage::{AskedTrial, Db, NewStudy, StudyRecord, TellResult, TrialRecord};
 use crate::study::counts::MAX_TRIALS;
 use crate::study::engine::{ChainState, EngineError, Incumbent, Origin, Prediction, Suggestion};
+use crate::study::lease;
 use crate::study::outcome::QualityRange;
 use crate::study::settings::SettingsRequest;
 use crate::study::text::{self, MAX_TEXT};
@@ -41,6 +44,9 @@ pub struct StudyRequest {
     pub parameters: Vec<Parameter>,
     pub settings: SettingsRequest,
     pub budget: Option<u64>,
+    /// Seconds an asked trial is held without a heartbeat (default
+    /// [`lease::DEFAULT_LEASE_SECONDS`]).
+    pub lease_seconds: Option<u32>,
     /// A JSON object kept with the study (an empty one when absent).
     pub metadata: Option<serde_json::Value>,
 }
@@ -72,6 +78,16 @@ impl StudyRequest {
                 ),
             ));
         }
+        let lease_seconds = self.lease_seconds.unwrap_or(lease::DEFAULT_LEASE_SECONDS);
+        if !(1..=lease::MAX_LEASE_SECONDS).contains(&lease_seconds) {
+            violations.push(Violation::new(
+                "/lease_seconds",
+                format!(
+                    "lease_seconds must be a whole number from 1 to {}, got {lease_seconds}",
+                    lease::MAX_LEASE_SECONDS
+                ),
+            ));
+        }
         let metadata = self
             .metadata
             .unwrap_or_else(|| serde_json::Value::Object(Default::default()));
@@ -87,6 +103,7 @@ impl StudyRequest {
                 space,
                 settings,
                 budget: self.budget,
+                lease_seconds,
                 metadata,
             }),
             _ => Err(violations),
@@ -181,6 +198,40 @@ impl StudyService {
         &self.engines
     }
 
+    /// Makes an API token: the record, and the secret to show once.
+    pub async fn create_token(
+        &self,
+        name: &str,
+        scope: crate::tokens::Scope,
+    ) -> Result<(crate::storage::TokenRecord, String), AppError> {
+        text::check("name", name, MAX_TEXT).map_err(|detail| AppError::invalid("/name", detail))?;
+        let token = crate::tokens::generate();
+        let record = self.db.create_token(name, scope, &token.hash).await?;
+        tracing::info!(
+            token = record.id,
+            name,
+            scope = scope.as_str(),
+            "token created"
+        );
+        Ok((record, token.secret))
+    }
+
+    /// Every token (never their secrets).
+    pub async fn tokens(&self) -> Result<Vec<crate::storage::TokenRecord>, AppError> {
+        Ok(self.db.tokens().await?)
+    }
+
+    /// Revokes the token `id`.
+    pub async fn revoke_token(&self, id: Id) -> Result<crate::storage::TokenRecord, AppError> {
+        let revoked = self
+            .db
+            .revoke_token(id)
+            .await?
+            .ok_or(AppError::TokenNotFound(id))?;
+        tracing::info!(token = id, "token revoked");
+        Ok(revoked)
+    }
+
     /// Checks a create request, fills in the defaults and stores the study.
     pub async fn create(&self, request: StudyRequest) -> Result<StudyView, AppError> {
         let new = request.checked().map_err(AppError::Invalid)?;
@@ -197,9 +248,10 @@ impl StudyService {
         self.db.study(id).await?.ok_or(AppError::StudyNotFound(id))
     }
 
-    /// The study `id` and its trial counts.
+    /// The study `id` and its trial counts (leases that ran out counted as expired).
     pub async fn study_view(&self, id: Id) -> Result<StudyView, AppError> {
         let study = self.study(id).await?;
+        self.db.expire_leases(Some(id)).await?;
         let counts = self.db.counts(id).await?;
         Ok(StudyView { study, counts })
     }
@@ -252,6 +304,8 @@ impl StudyService {
         let slot = self.engines.slot(id);
         let mut slot = slot.lock().await;
         let study = slot.study(&self.db, id).await?;
+        // Trials whose lease ran out leave the fantasies and the budget before anything is read.
+        self.db.expire_leases(Some(id)).await?;
         if let Some(client) = &client_id {
             let held = self.db.client_pending(id, client).await?;
             if !held.is_empty() {
@@ -286,7 +340,13 @@ impl StudyService {
         };
         let stored = self
             .db
-            .insert_asked(id, client_id.as_deref(), &trials, run.refit.as_ref())
+            .insert_asked(
+                id,
+                client_id.as_deref(),
+                &trials,
+                study.lease_seconds,
+                run.refit.as_ref(),
+            )
             .await;
         let stored = match stored {
             Ok(stored) => stored,
@@ -333,6 +393,32 @@ impl StudyService {
         Ok((study, view))
     }
 
+    /// Extends a pending trial's lease by the study's `lease_seconds` from now.
+    pub async fn heartbeat(
+        &self,
+        id: Id,
+        trial_id: Id,
+    ) -> Result<(StudyRecord, TrialView), AppError> {
+        let study = self.study(id).await?;
+        self.db.expire_leases(Some(id)).await?;
+        let Some((trial, extended)) = self.db.heartbeat(id, trial_id, study.lease_seconds).await?
+        else {
+            return Err(AppError::TrialNotFound {
+                study_id: id,
+                trial_id,
+            });
+        };
+        if !extended {
+            return Err(AppError::NotHeld {
+                trial_id,
+                state: trial.state,
+                since: trial.finished_at.unwrap_or_default(),
+            });
+        }
+        let view = self.view(&study, trial).await?;
+        Ok((study, view))
+    }
+
     /// Adds a finished trial at a point given in the user's units (tell without ask).
     pub async fn import(
         &self,
@@ -359,6 +445,7 @@ impl StudyService {
         offset: u64,
     ) -> Result<(StudyRecord, Vec<TrialView>, u64), AppError> {
         let study = self.study(id).await?;
+        self.db.expire_leases(Some(id)).await?;
         let (trials, total) = self.db.trials(id, state, limit, offset).await?;
         let qualities = self.db.quality_range(id).await?;
         let views = trials
@@ -371,6 +458,7 @@ impl StudyService {
     /// One trial of a study.
     pub async fn trial(&self, id: Id, trial_id: Id) -> Result<(StudyRecord, TrialView), AppError> {
         let study = self.study(id).await?;
+        self.db.expire_leases(Some(id)).await?;
         let trial = self
             .db
             .trial(id, trial_id)

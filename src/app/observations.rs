@@ -39,11 +39,12 @@ impl StudyData {
     }
 }
 
-/// A trial as the log keeps it: its point, origin and, once told, its outcome.
+/// A trial as the log keeps it: its point, origin, state and, once told, its outcome.
 #[derive(Debug, Clone)]
 struct Logged {
     point: Vec<f64>,
     origin: TrialOrigin,
+    state: TrialState,
     outcome: Option<Outcome>,
 }
 
@@ -52,7 +53,8 @@ pub struct ObservationLog {
     /// The largest trial id applied; every trial up to it is known.
     last_seen: Id,
     completed: BTreeMap<Id, Logged>,
-    pending: BTreeMap<Id, Logged>,
+    /// Trials that can still change: pending, or expired (a late tell may still come).
+    untold: BTreeMap<Id, Logged>,
     qualities: QualityRange,
     counts: TrialCounts,
 }
@@ -60,7 +62,7 @@ pub struct ObservationLog {
 impl ObservationLog {
     /// Applies what changed in the database since the last refresh.
     pub async fn refresh(&mut self, db: &Db, study: &StudyRecord) -> Result<(), StorageError> {
-        let watched: Vec<Id> = self.pending.keys().copied().collect();
+        let watched: Vec<Id> = self.untold.keys().copied().collect();
         let changed = db
             .trials_changed(study.id, self.last_seen, &watched)
             .await?;
@@ -74,18 +76,18 @@ impl ObservationLog {
         if trial.id > self.last_seen {
             self.last_seen = trial.id;
             self.counts.add(trial.state, trial.origin, 1);
-        } else if self.pending.remove(&trial.id).is_some() {
-            self.counts
-                .moved(trial.origin, TrialState::Pending, trial.state);
+        } else if let Some(was) = self.untold.remove(&trial.id) {
+            self.counts.moved(trial.origin, was.state, trial.state);
         }
         let logged = Logged {
             point: trial.point,
             origin: trial.origin,
+            state: trial.state,
             outcome: trial.outcome,
         };
         match trial.state {
-            TrialState::Pending => {
-                self.pending.insert(trial.id, logged);
+            TrialState::Pending | TrialState::Expired => {
+                self.untold.insert(trial.id, logged);
             }
             TrialState::Completed => {
                 if let Some(q) = logged.outcome.as_ref().and_then(Outcome::quality) {
@@ -122,10 +124,12 @@ impl ObservationLog {
                 jump: t.origin == TrialOrigin::Random,
             })
             .collect();
-        let jump_pending = self
-            .pending
-            .values()
-            .any(|t| t.origin == TrialOrigin::Random);
+        let pending = || {
+            self.untold
+                .values()
+                .filter(|t| t.state == TrialState::Pending)
+        };
+        let jump_pending = pending().any(|t| t.origin == TrialOrigin::Random);
         StudyData {
             asked: self.counts.asked as usize,
             observations: targets
@@ -136,7 +140,7 @@ impl ObservationLog {
                 })
                 .collect(),
             observed_trials: targets.iter().map(|(id, _, _)| *id).collect(),
-            pending: self.pending.values().map(|t| t.point.clone()).collect(),
+            pending: pending().map(|t| t.point.clone()).collect(),
             jump: stagnation::jump_due(
                 &steps,
                 jump_pending,

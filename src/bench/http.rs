@@ -195,7 +195,7 @@ async fn bench_tells(
         .collect();
     let mut ids = Vec::with_capacity(args.tells);
     for chunk in pending.chunks(500) {
-        let stored = db.insert_asked(study.id, None, chunk, None).await?;
+        let stored = db.insert_asked(study.id, None, chunk, 3600, None).await?;
         ids.extend(stored.into_iter().map(|t| (t.id, objective(&t.point))));
     }
     let ids = Arc::new(ids);

@@ -2,14 +2,13 @@
 //! both directions, and the rendering of the application service's views.
 
 use crate::app::{BestView, IncumbentView, Predictions, StudyRequest, StudyView, TrialView};
-use crate::storage::StudyRecord;
+use crate::storage::{StudyRecord, TokenRecord};
 use crate::study::outcome::{CollisionPenalty, PenaltyScale};
 use crate::study::settings::{
     HyperparametersRequest, InputNoise, PenaltyRequest, SettingsRequest, SigmaPointBounds,
 };
-use crate::study::{
-    EngineSettings, Hyperparameters, Outcome, Parameter, Strategy, TrialOrigin, TrialState,
-};
+use crate::study::{Hyperparameters, Outcome, Parameter, Strategy, TrialOrigin, TrialState};
+use crate::tokens::Scope;
 use crate::wire;
 
 /// Both directions of a conversion between a wire enum and a domain enum of the same variants.
@@ -39,10 +38,11 @@ same_variants!(
     [Unclipped, Clipped]
 );
 same_variants!(wire::PenaltyScale, PenaltyScale, [Qualities, Absolute]);
+same_variants!(wire::TokenScope, Scope, [Read, Write, Admin]);
 same_variants!(
     wire::TrialState,
     TrialState,
-    [Pending, Completed, Failed, Abandoned]
+    [Pending, Completed, Failed, Abandoned, Expired]
 );
 same_variants!(
     wire::TrialOrigin,
@@ -168,13 +168,15 @@ impl From<wire::StudyCreate> for StudyRequest {
                 seed: r.seed,
             },
             budget: r.budget.map(u64::from),
+            lease_seconds: r.lease_seconds,
             metadata: r.metadata,
         }
     }
 }
 
-impl From<&EngineSettings> for wire::StudySettings {
-    fn from(s: &EngineSettings) -> Self {
+impl From<&StudyRecord> for wire::StudySettings {
+    fn from(study: &StudyRecord) -> Self {
+        let s = &study.settings;
         wire::StudySettings {
             strategy: s.strategy.into(),
             input_noise: s.input_noise.clone(),
@@ -187,6 +189,7 @@ impl From<&EngineSettings> for wire::StudySettings {
             min_separation: s.min_separation,
             stagnation_jump: s.stagnation_jump as u32,
             seed: s.seed,
+            lease_seconds: study.lease_seconds,
         }
     }
 }
@@ -225,6 +228,7 @@ impl From<&StudyView> for wire::Progress {
             completed: c.completed,
             failed: c.failed,
             abandoned: c.abandoned,
+            expired: c.expired,
             total: c.total(),
             asked: c.asked,
             budget: v.study.budget,
@@ -240,7 +244,7 @@ impl From<&StudyView> for wire::Study {
             id: s.id,
             name: s.name.clone(),
             parameters: s.space.parameters().iter().map(Into::into).collect(),
-            settings: (&s.settings).into(),
+            settings: s.into(),
             metadata: s.metadata.clone(),
             created_at: s.created_at.clone(),
             progress: v.into(),
@@ -264,6 +268,7 @@ pub fn trial(study: &StudyRecord, view: &TrialView) -> wire::Trial {
         target: view.target,
         created_at: t.created_at.clone(),
         finished_at: t.finished_at.clone(),
+        lease_expires_at: t.lease_expires_at.clone(),
     }
 }
 
@@ -311,6 +316,18 @@ impl From<Predictions> for wire::PredictResponse {
                     uei: p.uei,
                 })
                 .collect(),
+        }
+    }
+}
+
+impl From<&TokenRecord> for wire::Token {
+    fn from(t: &TokenRecord) -> Self {
+        wire::Token {
+            id: t.id,
+            name: t.name.clone(),
+            scope: t.scope.into(),
+            created_at: t.created_at.clone(),
+            revoked_at: t.revoked_at.clone(),
         }
     }
 }

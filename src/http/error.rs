@@ -55,6 +55,14 @@ pub enum ApiError {
     #[error("{0}")]
     StudyFull(String),
     #[error("{0}")]
+    NotHeld(String),
+    #[error("{0}")]
+    Unauthorized(String),
+    #[error("{0}")]
+    Forbidden(String),
+    #[error("there is no token {0}")]
+    TokenNotFound(Id),
+    #[error("{0}")]
     HostNotAllowed(String),
     #[error("{0}")]
     OriginNotAllowed(String),
@@ -83,14 +91,19 @@ impl ApiError {
             ApiError::Invalid { .. } => StatusCode::UNPROCESSABLE_ENTITY,
             ApiError::StudyNotFound(_)
             | ApiError::TrialNotFound { .. }
+            | ApiError::TokenNotFound(_)
             | ApiError::RouteNotFound { .. } => StatusCode::NOT_FOUND,
             ApiError::MethodNotAllowed { .. } => StatusCode::METHOD_NOT_ALLOWED,
             ApiError::OutcomeConflict { .. }
             | ApiError::BudgetExhausted { .. }
             | ApiError::NoObservations(_)
             | ApiError::SettingsOutOfBounds(_)
-            | ApiError::StudyFull(_) => StatusCode::CONFLICT,
-            ApiError::HostNotAllowed(_) | ApiError::OriginNotAllowed(_) => StatusCode::FORBIDDEN,
+            | ApiError::StudyFull(_)
+            | ApiError::NotHeld(_) => StatusCode::CONFLICT,
+            ApiError::HostNotAllowed(_)
+            | ApiError::OriginNotAllowed(_)
+            | ApiError::Forbidden(_) => StatusCode::FORBIDDEN,
+            ApiError::Unauthorized(_) => StatusCode::UNAUTHORIZED,
             ApiError::RequestTimeout(_) => StatusCode::REQUEST_TIMEOUT,
             ApiError::EngineTimeout(_) | ApiError::ShuttingDown(_) => {
                 StatusCode::SERVICE_UNAVAILABLE
@@ -124,6 +137,10 @@ impl ApiError {
                 ("settings-out-of-bounds", "Study settings beyond the bounds")
             }
             ApiError::StudyFull(_) => ("study-full", "Study full"),
+            ApiError::NotHeld(_) => ("lease-expired", "Trial no longer held"),
+            ApiError::Unauthorized(_) => ("unauthorized", "API token needed"),
+            ApiError::Forbidden(_) => ("insufficient-scope", "Token scope too small"),
+            ApiError::TokenNotFound(_) => ("token-not-found", "Token not found"),
             ApiError::HostNotAllowed(_) => ("host-not-allowed", "Host not allowed"),
             ApiError::OriginNotAllowed(_) => ("origin-not-allowed", "Origin not allowed"),
             ApiError::RequestTimeout(_) => ("request-timeout", "Request too slow"),
@@ -217,6 +234,8 @@ impl From<AppError> for ApiError {
             AppError::ShuttingDown => ApiError::ShuttingDown(detail),
             AppError::SettingsOutOfBounds { .. } => ApiError::SettingsOutOfBounds(detail),
             AppError::StudyFull { .. } => ApiError::StudyFull(detail),
+            AppError::NotHeld { .. } => ApiError::NotHeld(detail),
+            AppError::TokenNotFound(id) => ApiError::TokenNotFound(id),
         }
     }
 }
@@ -226,7 +245,14 @@ impl IntoResponse for ApiError {
         if let ApiError::Storage(e) = &self {
             tracing::error!(error = %e, "storage failure");
         }
-        problem_response(self.status(), &self.problem())
+        let mut response = problem_response(self.status(), &self.problem());
+        if let ApiError::Unauthorized(_) = self {
+            response.headers_mut().insert(
+                header::WWW_AUTHENTICATE,
+                HeaderValue::from_static("Bearer realm=\"ubo\""),
+            );
+        }
+        response
     }
 }
 

@@ -3,6 +3,7 @@
 //! wire types (`convert`).
 
 pub mod access;
+mod auth;
 mod convert;
 pub mod error;
 mod extract;
@@ -25,11 +26,11 @@ use tower_http::limit::RequestBodyLimitLayer;
 use tower_http::timeout::TimeoutLayer;
 use tower_http::trace::TraceLayer;
 
-use crate::app::{EngineLimits, StudyService};
+use crate::app::{EngineLimits, Gate, StudyService};
 use crate::storage::{Db, Durability};
 
 pub use access::Access;
-use handlers::{model, ops, studies, trials};
+use handlers::{model, ops, studies, tokens, trials};
 pub use listen::ConnectionLimits;
 pub use metrics::Metrics;
 
@@ -58,6 +59,7 @@ impl Default for RequestLimits {
 #[derive(Clone)]
 pub struct AppState {
     pub service: Arc<StudyService>,
+    pub gate: Arc<Gate>,
     pub metrics: Arc<Metrics>,
     pub access: Arc<Access>,
     pub limits: RequestLimits,
@@ -68,6 +70,7 @@ impl AppState {
     /// servers talking to themselves, such as the benchmarks).
     pub fn new(db: Db) -> Self {
         Self {
+            gate: Arc::new(Gate::new(db.clone(), true)),
             service: Arc::new(StudyService::new(db, EngineLimits::default())),
             metrics: Arc::default(),
             access: Arc::new(Access::open()),
@@ -98,8 +101,21 @@ pub fn router(state: AppState) -> Router {
             "/v1/studies/{study_id}/trials/{trial_id}/tell",
             post(trials::tell),
         )
+        .route(
+            "/v1/studies/{study_id}/trials/{trial_id}/heartbeat",
+            post(trials::heartbeat),
+        )
         .route("/v1/studies/{study_id}/best", get(model::best))
         .route("/v1/studies/{study_id}/predict", post(model::predict))
+        .route("/v1/tokens", post(tokens::create).get(tokens::list))
+        .route(
+            "/v1/tokens/{token_id}",
+            axum::routing::delete(tokens::revoke),
+        )
+        .route_layer(middleware::from_fn_with_state(
+            state.clone(),
+            auth::require_scope,
+        ))
         .fallback(error::route_not_found)
         .layer(RequestBodyLimitLayer::new(BODY_LIMIT))
         .layer(TimeoutLayer::with_status_code(
@@ -130,6 +146,11 @@ pub struct ServerConfig {
     pub requests: RequestLimits,
     /// The longest one engine call may run.
     pub engine_timeout: Duration,
+    /// Whether calls need no token while none exists (see [`Gate`]): true on a loopback
+    /// address; elsewhere the server refuses to start without a token unless this is set.
+    pub open_without_tokens: bool,
+    /// An admin token to store at start if the database does not hold it yet.
+    pub bootstrap_token: Option<String>,
 }
 
 impl ServerConfig {
@@ -142,6 +163,22 @@ impl ServerConfig {
             connections: ConnectionLimits::default(),
             requests: RequestLimits::default(),
             engine_timeout: crate::app::DEFAULT_ENGINE_TIMEOUT,
+            open_without_tokens: true,
+            bootstrap_token: None,
+        }
+    }
+}
+
+/// How often expired leases are swept for the metrics (the ask path expires a study's leases
+/// itself, so correctness never waits for this).
+const SWEEP_EVERY: Duration = Duration::from_secs(5);
+
+async fn sweep_leases(service: Arc<StudyService>) {
+    let mut tick = tokio::time::interval(SWEEP_EVERY);
+    loop {
+        tick.tick().await;
+        if let Err(e) = service.db().expire_leases(None).await {
+            tracing::warn!(error = %e, "sweeping expired leases failed");
         }
     }
 }
@@ -155,12 +192,35 @@ pub async fn serve(
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
     let db = Db::open(&config.db, config.durability).await?;
+    if let Some(secret) = &config.bootstrap_token {
+        anyhow::ensure!(
+            crate::tokens::well_formed(secret),
+            "the bootstrap token is not a ubo token (ubo_ and 43 characters of URL-safe base64)"
+        );
+        let hash = crate::tokens::hash(secret);
+        if db.token_by_hash(&hash).await?.is_none() {
+            db.create_token("bootstrap", crate::tokens::Scope::Admin, &hash)
+                .await?;
+            tracing::info!("bootstrap token stored");
+        }
+    }
+    if !config.open_without_tokens && !db.active_tokens_exist().await? {
+        db.close().await;
+        anyhow::bail!(
+            "refusing to serve on {} without API tokens: anyone who can reach it could read, \
+             tell and delete every study. Make a token first (`ubo token create --scope admin \
+             --db {}`), or give --bootstrap-token, or pass --dangerously-allow-anyone",
+            listener.local_addr()?,
+            config.db.display()
+        );
+    }
     let limits = EngineLimits {
         timeout: config.engine_timeout,
         ..EngineLimits::default()
     };
     let service = Arc::new(StudyService::new(db.clone(), limits));
     let state = AppState {
+        gate: Arc::new(Gate::new(db.clone(), config.open_without_tokens)),
         service: service.clone(),
         metrics: Arc::default(),
         access: Arc::new(Access::new(
@@ -170,6 +230,7 @@ pub async fn serve(
         )),
         limits: config.requests,
     };
+    let sweeper = tokio::spawn(sweep_leases(service.clone()));
     listen::serve(
         listener,
         router(state),
@@ -178,6 +239,7 @@ pub async fn serve(
         || service.shut_down(),
     )
     .await;
+    sweeper.abort();
     if tokio::time::timeout(Duration::from_secs(2), db.close())
         .await
         .is_err()

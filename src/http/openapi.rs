@@ -2,6 +2,7 @@
 //! `openapi/openapi.json` holds the committed copy; `tests/openapi.rs` keeps them equal.
 
 use utoipa::openapi::path::Operation;
+use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityRequirement, SecurityScheme};
 use utoipa::openapi::{ContentBuilder, OpenApi as Document, Ref, ResponseBuilder};
 use utoipa::{Modify, OpenApi};
 
@@ -26,11 +27,15 @@ use crate::wire;
         super::handlers::studies::delete,
         super::handlers::trials::ask,
         super::handlers::trials::tell,
+        super::handlers::trials::heartbeat,
         super::handlers::trials::import,
         super::handlers::trials::list,
         super::handlers::trials::get,
         super::handlers::model::best,
         super::handlers::model::predict,
+        super::handlers::tokens::create,
+        super::handlers::tokens::list,
+        super::handlers::tokens::revoke,
     ),
     components(schemas(wire::Problem, wire::FieldError)),
     modifiers(&ProblemResponses),
@@ -38,6 +43,7 @@ use crate::wire;
         (name = "studies", description = "Studies: a search space and settings"),
         (name = "trials", description = "Ask for points, tell their outcomes"),
         (name = "model", description = "Incumbents and predictions of the model"),
+        (name = "tokens", description = "API tokens (admin scope)"),
         (name = "operations", description = "Health, metrics and this document"),
     )
 )]
@@ -64,8 +70,26 @@ struct ProblemResponses;
 
 impl Modify for ProblemResponses {
     fn modify(&self, openapi: &mut Document) {
+        openapi
+            .components
+            .get_or_insert_with(Default::default)
+            .add_security_scheme(
+                "bearer",
+                SecurityScheme::Http(
+                    HttpBuilder::new()
+                        .scheme(HttpAuthScheme::Bearer)
+                        .description(Some(
+                            "An API token (`ubo token create`). Needed on every /v1 route once \
+                             a token exists, or when the server is not on a loopback address; \
+                             read scope for GETs and predict, write for ask, tell, heartbeat \
+                             and import, admin for creating and deleting studies and tokens.",
+                        ))
+                        .build(),
+                ),
+            );
         for (path, item) in openapi.paths.paths.iter_mut() {
             let has_path_params = path.contains('{');
+            let guarded = path.starts_with("/v1/");
             let operations = [
                 &mut item.get,
                 &mut item.post,
@@ -73,13 +97,19 @@ impl Modify for ProblemResponses {
                 &mut item.put,
             ];
             for operation in operations.into_iter().flatten() {
-                add_problems(operation, has_path_params);
+                add_problems(operation, has_path_params, guarded);
+                if guarded {
+                    operation.security = Some(vec![SecurityRequirement::new(
+                        "bearer",
+                        Vec::<String>::new(),
+                    )]);
+                }
             }
         }
     }
 }
 
-fn add_problems(operation: &mut Operation, has_path_params: bool) {
+fn add_problems(operation: &mut Operation, has_path_params: bool, guarded: bool) {
     let takes_input = operation.request_body.is_some()
         || operation
             .parameters
@@ -101,6 +131,13 @@ fn add_problems(operation: &mut Operation, has_path_params: bool) {
     }
     if has_path_params {
         statuses.push(("404", "No such study or trial"));
+    }
+    if guarded {
+        statuses.push(("401", "No, unknown or revoked API token"));
+        statuses.push((
+            "403",
+            "The token's scope is too small, or the Host or Origin is refused",
+        ));
     }
     statuses.push(("500", "Storage or engine failure"));
     for (status, description) in statuses {

@@ -7,6 +7,7 @@
 
 mod points;
 mod studies;
+mod tokens;
 mod trials;
 
 use std::path::Path;
@@ -17,6 +18,7 @@ use sqlx::SqlitePool;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 
 pub use studies::{NewStudy, StudyRecord};
+pub use tokens::TokenRecord;
 pub use trials::{AskedTrial, TellResult, TrialRecord};
 
 /// How hard a commit works to survive crashes.

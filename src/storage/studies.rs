@@ -14,6 +14,8 @@ pub struct NewStudy {
     pub space: Space,
     pub settings: EngineSettings,
     pub budget: Option<u64>,
+    /// Seconds an asked trial is held without a heartbeat.
+    pub lease_seconds: u32,
     pub metadata: serde_json::Value,
 }
 
@@ -25,6 +27,7 @@ pub struct StudyRecord {
     pub space: Space,
     pub settings: EngineSettings,
     pub budget: Option<u64>,
+    pub lease_seconds: u32,
     pub metadata: serde_json::Value,
     pub chain: Option<ChainState>,
     pub created_at: String,
@@ -37,6 +40,7 @@ struct StudyRow {
     parameters: String,
     settings: String,
     budget: Option<i64>,
+    lease_seconds: i64,
     metadata: String,
     chain: Option<String>,
     created_at: String,
@@ -45,7 +49,8 @@ struct StudyRow {
 /// The columns of [`StudyRow`] of studies `s`.
 macro_rules! study_columns {
     () => {
-        "s.id, s.name, s.parameters, s.settings, s.budget, s.metadata, s.chain, s.created_at"
+        "s.id, s.name, s.parameters, s.settings, s.budget, s.lease_seconds, s.metadata, s.chain, \
+         s.created_at"
     };
 }
 
@@ -63,6 +68,9 @@ impl StudyRow {
                 .budget
                 .map(|b| unsigned(b, "studies.budget"))
                 .transpose()?,
+            lease_seconds: u32::try_from(self.lease_seconds).map_err(|_| {
+                StorageError::Corrupt(format!("studies.lease_seconds = {}", self.lease_seconds))
+            })?,
             metadata: from_json(&self.metadata, "studies.metadata")?,
             chain: self
                 .chain
@@ -88,13 +96,14 @@ impl Db {
     /// Stores a new study and returns it.
     pub async fn create_study(&self, study: &NewStudy) -> Result<StudyRecord> {
         let id: i64 = sqlx::query_scalar(
-            "INSERT INTO studies (name, parameters, settings, budget, metadata)
-             VALUES (?, ?, ?, ?, ?) RETURNING id",
+            "INSERT INTO studies (name, parameters, settings, budget, lease_seconds, metadata)
+             VALUES (?, ?, ?, ?, ?, ?) RETURNING id",
         )
         .bind(&study.name)
         .bind(to_json(&study.space.parameters()))
         .bind(to_json(&study.settings))
         .bind(study.budget.map(|b| b as i64))
+        .bind(i64::from(study.lease_seconds))
         .bind(to_json(&study.metadata))
         .fetch_one(&self.write)
         .await?;

@@ -20,6 +20,8 @@ pub struct TrialRecord {
     pub outcome: Option<Outcome>,
     pub created_at: String,
     pub finished_at: Option<String>,
+    /// Until when a pending trial is held (RFC 3339, UTC, the database's clock).
+    pub lease_expires_at: Option<String>,
 }
 
 /// A trial handed out by ask.
@@ -33,7 +35,7 @@ pub struct AskedTrial {
 /// The result of telling a trial.
 #[derive(Debug, Clone, PartialEq)]
 pub enum TellResult {
-    /// The trial was pending and now has this outcome.
+    /// The trial was pending (or expired) and now has this outcome.
     Told(TrialRecord),
     /// The trial had been told before; it is returned unchanged.
     AlreadyFinished(TrialRecord),
@@ -46,9 +48,24 @@ macro_rules! select_trials {
     ($($tail:literal),*) => {
         concat!(
             "SELECT id, study_id, state, origin, design_index, client_id, point, \
-             outcome, quality, contacts, reason, created_at, finished_at FROM trials ",
+             outcome, quality, contacts, reason, created_at, finished_at, lease_expires_at \
+             FROM trials ",
             $($tail),*
         )
+    };
+}
+
+/// The database clock's time now, as stored (RFC 3339, UTC, milliseconds).
+macro_rules! now {
+    () => {
+        "strftime('%Y-%m-%dT%H:%M:%fZ', 'now')"
+    };
+}
+
+/// The time a bound number of seconds from now, as stored.
+macro_rules! lease_from_now {
+    () => {
+        "strftime('%Y-%m-%dT%H:%M:%fZ', 'now', '+' || ? || ' seconds')"
     };
 }
 
@@ -56,7 +73,7 @@ macro_rules! select_trials {
 macro_rules! returning_trial {
     () => {
         " RETURNING id, study_id, state, origin, design_index, client_id, point, \
-         outcome, quality, contacts, reason, created_at, finished_at"
+         outcome, quality, contacts, reason, created_at, finished_at, lease_expires_at"
     };
 }
 
@@ -75,6 +92,7 @@ struct TrialRow {
     reason: Option<String>,
     created_at: String,
     finished_at: Option<String>,
+    lease_expires_at: Option<String>,
 }
 
 /// An outcome as the columns (outcome, quality, contacts, reason).
@@ -158,6 +176,7 @@ impl TrialRow {
             outcome,
             created_at: self.created_at,
             finished_at: self.finished_at,
+            lease_expires_at: self.lease_expires_at,
         })
     }
 }
@@ -167,21 +186,25 @@ fn records(rows: Vec<TrialRow>) -> Result<Vec<TrialRecord>> {
 }
 
 impl Db {
-    /// Stores the trials handed out by one ask, and the chain state of the fit that chose them,
-    /// in one transaction.
+    /// Stores the trials handed out by one ask, each leased for `lease_seconds` from now, and
+    /// the chain state of the fit that chose them, in one transaction.
     pub async fn insert_asked(
         &self,
         study_id: Id,
         client_id: Option<&str>,
         trials: &[AskedTrial],
+        lease_seconds: u32,
         chain: Option<&ChainState>,
     ) -> Result<Vec<TrialRecord>> {
         let mut tx = self.write.begin().await?;
         let mut rows = Vec::with_capacity(trials.len());
         for trial in trials {
             let row = sqlx::query_as::<_, TrialRow>(concat!(
-                "INSERT INTO trials (study_id, state, origin, design_index, client_id, point)
-                 VALUES (?, 'pending', ?, ?, ?, ?)",
+                "INSERT INTO trials (study_id, state, origin, design_index, client_id, point,
+                                     lease_expires_at)
+                 VALUES (?, 'pending', ?, ?, ?, ?, ",
+                lease_from_now!(),
+                ")",
                 returning_trial!()
             ))
             .bind(study_id)
@@ -189,6 +212,7 @@ impl Db {
             .bind(trial.design_index.map(i64::from))
             .bind(client_id)
             .bind(points::encode(&trial.point))
+            .bind(lease_seconds)
             .fetch_one(&mut *tx)
             .await?;
             rows.push(row);
@@ -215,7 +239,9 @@ impl Db {
         let row = sqlx::query_as::<_, TrialRow>(concat!(
             "INSERT INTO trials (study_id, state, origin, point, outcome, quality, contacts, reason,
                                  finished_at)
-             VALUES (?, ?, 'imported', ?, ?, ?, ?, ?, strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))",
+             VALUES (?, ?, 'imported', ?, ?, ?, ?, ?, ",
+            now!(),
+            ")",
             returning_trial!()
         ))
         .bind(study_id)
@@ -230,13 +256,16 @@ impl Db {
         row.into_record()
     }
 
-    /// Finishes a pending trial with `outcome`; a finished trial is returned unchanged.
+    /// Finishes a pending or expired trial with `outcome` (a late tell is accepted, see
+    /// [`crate::study::lease`]); a finished trial is returned unchanged.
     pub async fn tell(&self, study_id: Id, trial_id: Id, outcome: &Outcome) -> Result<TellResult> {
         let columns = OutcomeColumns::of(outcome);
         let told = sqlx::query_as::<_, TrialRow>(concat!(
             "UPDATE trials SET state = ?, outcome = ?, quality = ?, contacts = ?, reason = ?,
-                 finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now')
-             WHERE id = ? AND study_id = ? AND state = 'pending'",
+                 finished_at = ",
+            now!(),
+            ", lease_expires_at = NULL
+             WHERE id = ? AND study_id = ? AND state IN ('pending', 'expired')",
             returning_trial!()
         ))
         .bind(TrialState::of(outcome).as_str())
@@ -255,6 +284,49 @@ impl Db {
             Some(trial) => TellResult::AlreadyFinished(trial),
             None => TellResult::NotFound,
         })
+    }
+
+    /// Extends a pending trial's lease to `lease_seconds` from now. The trial as it is after the
+    /// call, and whether the lease was extended (false: not pending), or none without such a
+    /// trial.
+    pub async fn heartbeat(
+        &self,
+        study_id: Id,
+        trial_id: Id,
+        lease_seconds: u32,
+    ) -> Result<Option<(TrialRecord, bool)>> {
+        let row = sqlx::query_as::<_, TrialRow>(concat!(
+            "UPDATE trials SET lease_expires_at = ",
+            lease_from_now!(),
+            " WHERE id = ? AND study_id = ? AND state = 'pending' AND lease_expires_at > ",
+            now!(),
+            returning_trial!()
+        ))
+        .bind(lease_seconds)
+        .bind(trial_id)
+        .bind(study_id)
+        .fetch_optional(&self.write)
+        .await?;
+        if let Some(row) = row {
+            return Ok(Some((row.into_record()?, true)));
+        }
+        Ok(self.trial(study_id, trial_id).await?.map(|t| (t, false)))
+    }
+
+    /// Expires the pending trials whose lease has run out, of one study or of all; returns how
+    /// many.
+    pub async fn expire_leases(&self, study_id: Option<Id>) -> Result<u64> {
+        let done = sqlx::query(concat!(
+            "UPDATE trials SET state = 'expired', finished_at = lease_expires_at
+             WHERE state = 'pending' AND lease_expires_at <= ",
+            now!(),
+            " AND (? IS NULL OR study_id = ?)"
+        ))
+        .bind(study_id)
+        .bind(study_id)
+        .execute(&self.write)
+        .await?;
+        Ok(done.rows_affected())
     }
 
     /// The trial `trial_id` of study `study_id`, if it exists.

@@ -14,10 +14,11 @@ pub struct TrialCounts {
     pub completed: u64,
     pub failed: u64,
     pub abandoned: u64,
+    pub expired: u64,
     /// Trials created by ask (imported ones are not): where the initial design stands.
     pub asked: u64,
-    /// Trials created by ask and abandoned since.
-    pub asked_abandoned: u64,
+    /// Trials created by ask and given back since: abandoned, or expired (their lease ran out).
+    pub asked_given_back: u64,
 }
 
 /// The budget does not allow an ask.
@@ -35,8 +36,8 @@ impl TrialCounts {
         *self.of_state(state) += n;
         if origin.asked() {
             self.asked += n;
-            if state == TrialState::Abandoned {
-                self.asked_abandoned += n;
+            if gives_back(state) {
+                self.asked_given_back += n;
             }
         }
     }
@@ -45,8 +46,9 @@ impl TrialCounts {
     pub fn moved(&mut self, origin: TrialOrigin, from: TrialState, to: TrialState) {
         *self.of_state(from) -= 1;
         *self.of_state(to) += 1;
-        if origin.asked() && to == TrialState::Abandoned {
-            self.asked_abandoned += 1;
+        if origin.asked() {
+            self.asked_given_back += u64::from(gives_back(to));
+            self.asked_given_back -= u64::from(gives_back(from));
         }
     }
 
@@ -56,17 +58,18 @@ impl TrialCounts {
             TrialState::Completed => &mut self.completed,
             TrialState::Failed => &mut self.failed,
             TrialState::Abandoned => &mut self.abandoned,
+            TrialState::Expired => &mut self.expired,
         }
     }
 
     pub fn total(&self) -> u64 {
-        self.pending + self.completed + self.failed + self.abandoned
+        self.pending + self.completed + self.failed + self.abandoned + self.expired
     }
 
-    /// What a budget counts: the trials handed out by ask and not abandoned (an abandoned
-    /// trial gives its place back; imported trials never take one).
+    /// What a budget counts: the trials handed out by ask and not given back (an abandoned or
+    /// expired trial gives its place back; imported trials never take one).
     pub fn budget_used(&self) -> u64 {
-        self.asked - self.asked_abandoned
+        self.asked - self.asked_given_back
     }
 
     /// The trials ask may still hand out under `budget` (none without a budget).
@@ -85,6 +88,11 @@ impl TrialCounts {
             _ => Ok(()),
         }
     }
+}
+
+/// Whether a trial in `state` gave its place in the budget back.
+fn gives_back(state: TrialState) -> bool {
+    matches!(state, TrialState::Abandoned | TrialState::Expired)
 }
 
 #[cfg(test)]
@@ -116,5 +124,18 @@ mod tests {
             })
         );
         assert!(c.check_budget(None, 1000).is_ok());
+        // An expired trial gives its place back too, and takes it again when told late.
+        c.moved(
+            TrialOrigin::Acquisition,
+            TrialState::Pending,
+            TrialState::Expired,
+        );
+        assert_eq!((c.pending, c.expired, c.budget_used()), (0, 1, 3));
+        c.moved(
+            TrialOrigin::Acquisition,
+            TrialState::Expired,
+            TrialState::Completed,
+        );
+        assert_eq!((c.expired, c.completed, c.budget_used()), (0, 9, 4));
     }
 }

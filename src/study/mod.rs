@@ -4,6 +4,7 @@
 
 pub mod counts;
 pub mod engine;
+pub mod lease;
 pub mod outcome;
 pub mod separation;
 pub mod settings;

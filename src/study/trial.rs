@@ -16,14 +16,18 @@ pub enum TrialState {
     Failed,
     /// Given up for reasons unrelated to its parameters; never modelled, never re-suggested.
     Abandoned,
+    /// Its lease ran out before a tell (see [`super::lease`]): no longer held, out of the
+    /// budget and the fantasies, its point free again; a late tell is still accepted.
+    Expired,
 }
 
 impl TrialState {
-    pub const ALL: [TrialState; 4] = [
+    pub const ALL: [TrialState; 5] = [
         TrialState::Pending,
         TrialState::Completed,
         TrialState::Failed,
         TrialState::Abandoned,
+        TrialState::Expired,
     ];
 
     /// The state's name in storage and on the wire.
@@ -33,11 +37,17 @@ impl TrialState {
             TrialState::Completed => "completed",
             TrialState::Failed => "failed",
             TrialState::Abandoned => "abandoned",
+            TrialState::Expired => "expired",
         }
     }
 
     pub fn parse(s: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|state| state.as_str() == s)
+    }
+
+    /// Whether the trial is waiting for a tell (pending, or expired and still tellable).
+    pub fn untold(self) -> bool {
+        matches!(self, TrialState::Pending | TrialState::Expired)
     }
 
     /// The state a trial told `outcome` is in.

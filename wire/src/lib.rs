@@ -128,9 +128,13 @@ pub struct StudyCreate {
     /// Latin hypercube points served before any model-based point; default 20.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub initial_design: Option<u32>,
-    /// The most trials ask may hand out (abandoned ones excepted); none for no limit.
+    /// The most trials ask may hand out (abandoned and expired ones excepted); none for no
+    /// limit.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub budget: Option<u32>,
+    /// Seconds an asked trial is held without a heartbeat; default 600.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lease_seconds: Option<u32>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub collision_penalty: Option<CollisionPenalty>,
     /// Standard deviation of the observation noise on the raw target scale; default 1e-4.
@@ -170,6 +174,7 @@ impl StudyCreate {
             sigma_points: None,
             initial_design: None,
             budget: None,
+            lease_seconds: None,
             collision_penalty: None,
             observation_noise: None,
             hyperparameters: None,
@@ -196,6 +201,8 @@ pub struct StudySettings {
     pub min_separation: f64,
     pub stagnation_jump: u32,
     pub seed: u64,
+    /// Seconds an asked trial is held without a heartbeat.
+    pub lease_seconds: u32,
 }
 
 /// How far a study has come.
@@ -205,6 +212,8 @@ pub struct Progress {
     pub completed: u64,
     pub failed: u64,
     pub abandoned: u64,
+    /// Trials whose lease ran out before a tell.
+    pub expired: u64,
     /// All trials, imported ones included.
     pub total: u64,
     /// Trials created by ask (imported ones excluded).
@@ -240,6 +249,9 @@ pub enum TrialState {
     Failed,
     /// Given up for reasons unrelated to its parameters; never modelled, never re-suggested.
     Abandoned,
+    /// Its lease ran out before a tell: no longer held, out of the budget and the model's
+    /// fantasies, its point free again. A late tell is still accepted.
+    Expired,
 }
 
 /// Where a trial's point came from.
@@ -294,6 +306,9 @@ pub struct Trial {
     /// RFC 3339, UTC.
     pub created_at: String,
     pub finished_at: Option<String>,
+    /// Until when the trial is held (RFC 3339, UTC, the server's clock); pending trials only.
+    /// A heartbeat extends it by the study's `lease_seconds`.
+    pub lease_expires_at: Option<String>,
 }
 
 /// A request for new trials.
@@ -427,6 +442,46 @@ pub struct PointPrediction {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct PredictResponse {
     pub predictions: Vec<PointPrediction>,
+}
+
+/// What an API token may do; each scope includes the ones before it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum TokenScope {
+    /// Every GET, and predict.
+    Read,
+    /// Also ask, tell, heartbeat and import.
+    Write,
+    /// Also create and delete studies, and manage tokens.
+    Admin,
+}
+
+/// A request for a new API token.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct TokenCreate {
+    /// Who or what it is for (1 to 1000 bytes).
+    pub name: String,
+    pub scope: TokenScope,
+}
+
+/// An API token, without its secret.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Token {
+    pub id: i64,
+    pub name: String,
+    pub scope: TokenScope,
+    /// RFC 3339, UTC.
+    pub created_at: String,
+    pub revoked_at: Option<String>,
+}
+
+/// A new token and its secret, shown this once: the server keeps only its hash.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct CreatedToken {
+    pub token: Token,
+    /// `ubo_` and 43 characters; send it as `Authorization: Bearer <secret>`.
+    pub secret: String,
 }
 
 /// The answer of `GET /healthz`.

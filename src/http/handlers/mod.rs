@@ -3,4 +3,5 @@
 pub mod model;
 pub mod ops;
 pub mod studies;
+pub mod tokens;
 pub mod trials;

@@ -28,7 +28,9 @@ pub async fn healthz(State(state): State<AppState>) -> Result<axum::Json<Health>
                body = String, content_type = "text/plain; version=0.0.4"))
 )]
 pub async fn metrics(State(state): State<AppState>) -> Result<impl IntoResponse, ApiError> {
-    let trials = state.service.db().trials_by_state().await?;
+    let db = state.service.db();
+    db.expire_leases(None).await?;
+    let trials = db.trials_by_state().await?;
     Ok((
         [(
             header::CONTENT_TYPE,

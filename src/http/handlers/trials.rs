@@ -88,6 +88,29 @@ pub async fn tell(
     Ok(axum::Json(convert::trial(&study, &view)))
 }
 
+/// Extend a pending trial's lease.
+///
+/// The trial stays held for the study's `lease_seconds` from now. A trial whose lease already
+/// ran out answers 409 `lease-expired`; its outcome can still be told.
+#[utoipa::path(
+    post, path = "/v1/studies/{study_id}/trials/{trial_id}/heartbeat", operation_id = "heartbeat",
+    tag = "trials",
+    params(("study_id" = i64, Path, description = "Study id"),
+           ("trial_id" = i64, Path, description = "Trial id")),
+    responses(
+        (status = 200, description = "The trial with its new lease", body = Trial),
+        (status = 409, description = "The trial is no longer pending (told or expired)",
+         body = wire::Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn heartbeat(
+    State(state): State<AppState>,
+    Path((study_id, trial_id)): Path<(Id, Id)>,
+) -> Result<axum::Json<Trial>, ApiError> {
+    let (study, view) = state.service.heartbeat(study_id, trial_id).await?;
+    Ok(axum::Json(convert::trial(&study, &view)))
+}
+
 /// Tell without ask: add a finished trial at given parameters, for example an earlier
 /// evaluation. It enters the model like any other; it does not count as asked.
 #[utoipa::path(
