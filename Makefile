@@ -2,7 +2,7 @@
 # Both first run `setup`, which installs the system packages the build needs when they are
 # missing: as root with apt-get, otherwise it stops and prints the command to run.
 
-SYSTEM_PACKAGES := libclang-dev pkg-config libfontconfig1-dev fonts-dejavu-core
+SYSTEM_PACKAGES := libclang-dev pkg-config libfontconfig1-dev fonts-dejavu-core python3-venv
 CARGO ?= cargo
 
 .PHONY: setup demo experiment serve test check
@@ -36,8 +36,11 @@ experiment: setup
 serve: setup
 	$(CARGO) run --release --bin ubo -- serve
 
+# The Rust suite (it builds target/debug/ubo), then the Python client's tests against that
+# binary in a virtual environment (target/python-venv).
 test: setup
 	$(CARGO) test --workspace
+	bash clients/python/run-tests.sh
 
 check: setup
 	$(CARGO) fmt --all -- --check

@@ -140,7 +140,7 @@ async fn bad_requests_get_problem_bodies_and_change_nothing() {
             r#"{"name": "a", "parameters": [{"name": "x", "low": 1, "high": 0}]}"#,
         )
         .expect(422, "invalid-request")
-        .at("/parameters/x"),
+        .at("/parameters/0"),
         case(
             "missing bound",
             "POST",

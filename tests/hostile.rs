@@ -142,11 +142,11 @@ async fn unbounded_settings_names_and_bodies_are_refused_and_change_nothing() {
         ),
         (
             json!({"parameters": [{"name": "x", "low": -1e308, "high": 1e308}]}),
-            "/parameters/x",
+            "/parameters/0",
         ),
         (
             json!({"parameters": [{"name": "x", "low": 1e10, "high": 1e10 + 1e-3}]}),
-            "/parameters/x",
+            "/parameters/0",
         ),
         (
             json!({"parameters": [{"name": "a\u{0}b", "low": 0, "high": 1}]}),

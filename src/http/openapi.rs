@@ -109,6 +109,9 @@ impl Modify for ProblemResponses {
     }
 }
 
+/// The operations that run the engine, and so may answer 503.
+const ENGINE_OPERATIONS: [&str; 3] = ["ask", "best", "predict"];
+
 fn add_problems(operation: &mut Operation, has_path_params: bool, guarded: bool) {
     let takes_input = operation.request_body.is_some()
         || operation
@@ -137,6 +140,13 @@ fn add_problems(operation: &mut Operation, has_path_params: bool, guarded: bool)
         statuses.push((
             "403",
             "The token's scope is too small, or the Host or Origin is refused",
+        ));
+    }
+    if ENGINE_OPERATIONS.contains(&operation.operation_id.as_deref().unwrap_or_default()) {
+        statuses.push((
+            "503",
+            "The engine ran past --engine-timeout (engine-timeout) or the server is shutting \
+             down (shutting-down); nothing was stored: retry",
         ));
     }
     statuses.push(("500", "Storage or engine failure"));

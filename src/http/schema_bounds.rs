@@ -6,6 +6,7 @@ use serde_json::{Value, json};
 
 use crate::app::{MAX_ASK, MAX_PREDICT};
 use crate::study::counts::MAX_TRIALS;
+use crate::study::lease::MAX_LEASE_SECONDS;
 use crate::study::outcome::MAX_QUALITY;
 use crate::study::settings::bounds;
 use crate::study::space::{MAX_NAME, Space};
@@ -84,6 +85,9 @@ pub fn apply(doc: &mut Value) {
         &["StudyCreate", "properties", "stagnation_jump"],
         json!({"minimum": 0, "maximum": bounds::STAGNATION_JUMP}),
     );
+    let lease = json!({"minimum": 1, "maximum": MAX_LEASE_SECONDS});
+    c(doc, &["StudyCreate", "properties", "lease_seconds"], lease.clone());
+    c(doc, &["StudySettings", "properties", "lease_seconds"], lease);
     let seed = json!({"format": "uint64", "minimum": 0, "maximum": u64::MAX});
     c(doc, &["StudyCreate", "properties", "seed"], seed.clone());
     c(doc, &["StudySettings", "properties", "seed"], seed);
@@ -191,7 +195,12 @@ pub fn apply(doc: &mut Value) {
         return;
     };
     for item in paths.values_mut() {
-        let Some(parameters) = item["get"]["parameters"].as_array_mut() else {
+        // `get_mut`, not indexing: indexing a missing key would insert it.
+        let Some(parameters) = item
+            .get_mut("get")
+            .and_then(|get| get.get_mut("parameters"))
+            .and_then(Value::as_array_mut)
+        else {
             continue;
         };
         for p in parameters {

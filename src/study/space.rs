@@ -19,15 +19,20 @@ pub struct Parameter {
 pub enum SpaceError {
     #[error("a study needs between 1 and {max} parameters, got {got}")]
     Dimension { got: usize, max: usize },
-    #[error("parameter '{0}' is defined twice")]
-    DuplicateName(String),
+    #[error("parameter '{name}' is defined twice")]
+    DuplicateName { index: usize, name: String },
     #[error("parameter {index}: {detail}")]
     Name { index: usize, detail: String },
     #[error(
         "parameter '{name}': bounds must be finite with low < high and a width that is finite \
          and at least {MIN_RELATIVE_WIDTH:e} of their magnitude, got [{low}, {high}]"
     )]
-    Bounds { name: String, low: f64, high: f64 },
+    Bounds {
+        index: usize,
+        name: String,
+        low: f64,
+        high: f64,
+    },
     #[error("point has {got} coordinates, the space has {expected}")]
     Length { got: usize, expected: usize },
     #[error("parameter '{name}' = {value} is outside [{low}, {high}]")]
@@ -55,13 +60,14 @@ pub const MIN_RELATIVE_WIDTH: f64 = 1e-9;
 pub const MAX_NAME: usize = 128;
 
 impl SpaceError {
-    /// The JSON pointer of the create request's field at fault.
+    /// The JSON pointer of the create request's field at fault (`parameters` is an array
+    /// there, so the pointer names the entry's index).
     pub fn pointer(&self) -> String {
         match self {
-            SpaceError::Name { index, .. } => format!("/parameters/{index}/name"),
-            SpaceError::DuplicateName(name) | SpaceError::Bounds { name, .. } => {
-                format!("/parameters/{}", text::pointer_segment(name))
+            SpaceError::Name { index, .. } | SpaceError::DuplicateName { index, .. } => {
+                format!("/parameters/{index}/name")
             }
+            SpaceError::Bounds { index, .. } => format!("/parameters/{index}"),
             _ => "/parameters".to_owned(),
         }
     }
@@ -84,7 +90,10 @@ impl Space {
             text::check("a parameter name", &p.name, MAX_NAME)
                 .map_err(|detail| SpaceError::Name { index: i, detail })?;
             if parameters[..i].iter().any(|q| q.name == p.name) {
-                return Err(SpaceError::DuplicateName(p.name.clone()));
+                return Err(SpaceError::DuplicateName {
+                    index: i,
+                    name: p.name.clone(),
+                });
             }
             let width = p.high - p.low;
             let magnitude = p.low.abs().max(p.high.abs());
@@ -95,6 +104,7 @@ impl Space {
                 && width >= MIN_RELATIVE_WIDTH * magnitude;
             if !usable {
                 return Err(SpaceError::Bounds {
+                    index: i,
                     name: p.name.clone(),
                     low: p.low,
                     high: p.high,

@@ -1,0 +1,212 @@
+"""HTTP for the client: one ``httpx.Client``, retries, and problem bodies turned into errors.
+
+The retry rule: a call marked retry-safe is sent again, after an exponential backoff with
+jitter, when the request got no answer because of a connection failure (refused, reset,
+closed before the answer, a connect timeout) or when the server answered 503 (an engine call
+that took too long, a server shutting down). A 503's ``Retry-After`` (seconds or an HTTP date)
+replaces the backoff, up to :data:`MAX_RETRY_AFTER`. A read timeout is not retried: the server
+may still be working on the call, and the timeout is the caller's bound on how long it waits.
+Calls that are not retry-safe are sent once.
+"""
+
+from __future__ import annotations
+
+import email.utils
+import json
+import random
+import time
+from datetime import datetime, timezone
+from typing import Any, Dict, List, Mapping, Optional, Tuple
+
+import httpx
+
+from ._version import __version__
+from .errors import ConnectionFailed, FieldError, ProblemError, UnexpectedResponse, problem_class
+
+PROBLEM_CONTENT_TYPE = "application/problem+json"
+
+MAX_RETRY_AFTER = 60.0
+"""The longest wait a ``Retry-After`` header is honoured for, in seconds."""
+
+KEEPALIVE_EXPIRY = 5.0
+"""Seconds an idle connection is kept: below the server's header-read timeout (10 s by default),
+after which it closes idle connections, so a request is not sent on a connection being closed."""
+
+_RETRIED_TRANSPORT_ERRORS: Tuple[type, ...] = (
+    httpx.ConnectError,
+    httpx.ConnectTimeout,
+    httpx.ReadError,
+    httpx.WriteError,
+    httpx.RemoteProtocolError,
+)
+
+
+def parse_retry_after(value: Optional[str], now: Optional[datetime] = None) -> Optional[float]:
+    """Seconds to wait from a ``Retry-After`` header: delay-seconds or an HTTP date; ``None``
+    when absent or unreadable. Never negative."""
+    if value is None:
+        return None
+    value = value.strip()
+    try:
+        return max(0.0, float(value))
+    except ValueError:
+        pass
+    try:
+        when = email.utils.parsedate_to_datetime(value)
+    except (TypeError, ValueError, IndexError):
+        return None
+    if when.tzinfo is None:
+        when = when.replace(tzinfo=timezone.utc)
+    now = now or datetime.now(timezone.utc)
+    return max(0.0, (when - now).total_seconds())
+
+
+class Http:
+    """One server's connection pool with the client's token, timeout and retry policy."""
+
+    def __init__(
+        self,
+        base_url: str,
+        *,
+        token: Optional[str],
+        timeout: float,
+        retries: int,
+        backoff: float,
+        max_backoff: float,
+    ) -> None:
+        if retries < 0:
+            raise ValueError(f"retries must be >= 0, got {retries}")
+        if timeout <= 0:
+            raise ValueError(f"timeout must be > 0 seconds, got {timeout}")
+        self.base_url = base_url.rstrip("/")
+        self.retries = retries
+        self.backoff = backoff
+        self.max_backoff = max_backoff
+        headers = {"User-Agent": f"ubo-client-python/{__version__}", "Accept": "application/json"}
+        if token:
+            headers["Authorization"] = f"Bearer {token}"
+        self._client = httpx.Client(
+            base_url=self.base_url,
+            headers=headers,
+            timeout=httpx.Timeout(timeout, connect=min(timeout, 10.0)),
+            limits=httpx.Limits(keepalive_expiry=KEEPALIVE_EXPIRY),
+        )
+
+    def close(self) -> None:
+        self._client.close()
+
+    def delay(self, attempt: int) -> float:
+        """The backoff before retry ``attempt`` (0 for the first retry): ``backoff * 2**attempt``
+        capped at ``max_backoff``, times a random factor in [0.5, 1)."""
+        return min(self.max_backoff, self.backoff * 2.0**attempt) * (0.5 + random.random() / 2)
+
+    def request(
+        self,
+        method: str,
+        path: str,
+        *,
+        json_body: Any = None,
+        params: Optional[Mapping[str, Any]] = None,
+        retry_safe: bool,
+    ) -> httpx.Response:
+        """Sends a request, retrying as the module says; an error status raises
+        :class:`ProblemError`, no answer :class:`ConnectionFailed`."""
+        attempt = 0
+        url = f"{self.base_url}{path}"
+        while True:
+            try:
+                response = self._client.request(method, path, json=json_body, params=params)
+            except httpx.TransportError as e:
+                if retry_safe and attempt < self.retries and isinstance(e, _RETRIED_TRANSPORT_ERRORS):
+                    time.sleep(self.delay(attempt))
+                    attempt += 1
+                    continue
+                tries = f" after {attempt + 1} attempts" if attempt else ""
+                raise ConnectionFailed(
+                    f"{method} {url}: no answer{tries}: {type(e).__name__}: {e}",
+                    method=method,
+                    url=url,
+                    attempts=attempt + 1,
+                ) from e
+            if response.status_code == 503 and retry_safe and attempt < self.retries:
+                wait = parse_retry_after(response.headers.get("Retry-After"))
+                response.close()
+                time.sleep(min(wait, MAX_RETRY_AFTER) if wait is not None else self.delay(attempt))
+                attempt += 1
+                continue
+            if response.status_code >= 400:
+                raise problem(method, url, response)
+            return response
+
+    def json(
+        self,
+        method: str,
+        path: str,
+        *,
+        json_body: Any = None,
+        params: Optional[Mapping[str, Any]] = None,
+        retry_safe: bool,
+    ) -> Any:
+        """As :meth:`request`, the answer's JSON body decoded."""
+        response = self.request(method, path, json_body=json_body, params=params, retry_safe=retry_safe)
+        try:
+            return response.json()
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise UnexpectedResponse(
+                f"{method} {self.base_url}{path}: {response.status_code} with a body that is not JSON: {e}",
+                status=response.status_code,
+                body=response.text,
+            ) from e
+
+
+def problem(method: str, url: str, response: httpx.Response) -> ProblemError:
+    """The error of an error response: its problem body decoded, or a stand-in built from the
+    status and text when the body is not a problem."""
+    status = response.status_code
+    retry_after = parse_retry_after(response.headers.get("Retry-After"))
+    text = response.text
+    body: Any = text
+    try:
+        body = response.json()
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        pass
+    cls = problem_class(status)
+    if isinstance(body, dict) and isinstance(body.get("type"), str) and "title" in body:
+        return cls(
+            type=body["type"],
+            title=str(body.get("title", "")),
+            status=int(body.get("status", status)),
+            detail=str(body.get("detail", "")),
+            instance=body.get("instance"),
+            errors=field_errors(body.get("errors")),
+            body=body,
+            method=method,
+            url=url,
+            retry_after=retry_after,
+        )
+    return cls(
+        type="about:blank",
+        title=response.reason_phrase or f"HTTP {status}",
+        status=status,
+        detail=text.strip() or response.reason_phrase or f"HTTP {status}",
+        body=body,
+        method=method,
+        url=url,
+        retry_after=retry_after,
+    )
+
+
+def field_errors(raw: Any) -> List[FieldError]:
+    """The ``errors`` list of a problem body (absent when empty)."""
+    if not isinstance(raw, list):
+        return []
+    out: List[FieldError] = []
+    for item in raw:
+        if isinstance(item, dict):
+            out.append(FieldError(pointer=str(item.get("pointer", "")), detail=str(item.get("detail", ""))))
+    return out
+
+
+def query(**values: Any) -> Dict[str, Any]:
+    """Query parameters without the ``None`` ones."""
+    return {k: v for k, v in values.items() if v is not None}
