@@ -5,6 +5,7 @@
 pub mod access;
 mod auth;
 mod convert;
+mod dashboard;
 pub mod error;
 mod extract;
 mod handlers;
@@ -85,6 +86,9 @@ pub fn router(state: AppState) -> Router {
         .route("/healthz", get(ops::healthz))
         .route("/metrics", get(ops::metrics))
         .route("/openapi.json", get(ops::openapi))
+        .route("/", get(dashboard::index))
+        .route("/studies/{study_id}", get(dashboard::study))
+        .route("/assets/{file}", get(dashboard::asset))
         .route("/v1/studies", post(studies::create).get(studies::list))
         .route(
             "/v1/studies/{study_id}",
