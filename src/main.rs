@@ -258,10 +258,9 @@ async fn main() -> anyhow::Result<()> {
             Bench::Http(args) => ubo::bench::http::run(args).await?,
             Bench::Engine(args) => {
                 let report = tokio::task::spawn_blocking(move || {
-                    let report = ubo::bench::engine::run(&args);
-                    (report, args.json)
+                    ubo::bench::engine::run(&args).map(|report| (report, args.json))
                 })
-                .await?;
+                .await??;
                 ubo::bench::engine::print(&report.0);
                 if let Some(path) = report.1 {
                     std::fs::write(path, serde_json::to_string_pretty(&report.0)?)?;

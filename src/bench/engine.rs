@@ -7,8 +7,12 @@ use serde::Serialize;
 
 use crate::math::design::latin_hypercube;
 use crate::math::seeded_rng;
+use crate::math::simd::{ISA_CAP_VARIABLE, Isa};
 use crate::study::engine::{AskContext, Engine, Observation};
-use crate::study::settings::{EngineSettings, Hyperparameters, Strategy};
+use crate::study::settings::{
+    DEFAULT_PARTICLES, EngineSettings, Hyperparameters, Strategy, bounds,
+};
+use crate::study::space::Space;
 
 /// Options of the engine benchmark.
 #[derive(Debug, Clone, clap::Args)]
@@ -22,6 +26,19 @@ pub struct EngineBenchArgs {
     /// Strategy to time: ubo or bo.
     #[arg(long, default_value = "ubo", value_parser = parse_strategy)]
     pub strategy: Strategy,
+    /// Hyperparameters: mcmc (chains advanced one sweep per suggestion, the default) or map
+    /// (the posterior mode searched again for every suggestion, as MAP-EI peers do).
+    #[arg(long, default_value = "mcmc", value_parser = ["mcmc", "map"])]
+    pub hyperparameters: String,
+    /// MCMC particles (chains).
+    #[arg(long, default_value_t = DEFAULT_PARTICLES)]
+    pub particles: usize,
+    /// Worker threads (default: one per core).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Dimensions: 3 times Hartmann-3, any other number a Styblinski-Tang function.
+    #[arg(long, default_value_t = 3)]
+    pub dims: usize,
     /// Also write the results as JSON to this file.
     #[arg(long)]
     pub json: Option<std::path::PathBuf>,
@@ -45,8 +62,12 @@ pub struct SizeResult {
 /// The whole benchmark report.
 #[derive(Debug, Clone, Serialize)]
 pub struct EngineBenchReport {
+    /// The CPU (its model name) and the instruction set the engine's loops ran on.
+    pub cpu: String,
+    pub isa: &'static str,
     pub dims: usize,
     pub strategy: &'static str,
+    pub hyperparameters: String,
     pub particles: usize,
     pub sweeps_per_update: usize,
     pub global_evaluations: usize,
@@ -77,6 +98,20 @@ pub fn hartmann3(x: &[f64]) -> f64 {
         .sum()
 }
 
+/// The Styblinski-Tang function on [0, 1]^d (z = 10 x - 5), negated and divided by d so that
+/// larger is better (maximum 39.166 at z_k = -2.9035): a smooth multimodal function for the
+/// dimensions Hartmann-3 does not cover.
+pub fn styblinski_tang(x: &[f64]) -> f64 {
+    let sum: f64 = x
+        .iter()
+        .map(|&x| {
+            let z = 10.0 * x - 5.0;
+            z.powi(4) - 16.0 * z * z + 5.0 * z
+        })
+        .sum();
+    -sum / (2.0 * x.len() as f64)
+}
+
 /// An asked count past any initial design, so every timed suggestion is model-based.
 const ASKED_PAST_DESIGN: usize = 1_000_000;
 
@@ -85,18 +120,64 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[rank]
 }
 
-/// Runs the benchmark. For each size n, the chain is burnt in on n - 1 observations (untimed);
-/// each repeat then restores that chain and times `suggest` on n observations, which advances
-/// every particle's chain on the new data and maximises the acquisition.
-pub fn run(args: &EngineBenchArgs) -> EngineBenchReport {
-    let dims = 3;
+/// The CPU's model name, from `/proc/cpuinfo` where there is one.
+fn cpu_name() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|info| {
+            info.lines()
+                .find_map(|line| line.strip_prefix("model name"))
+                .map(|rest| rest.trim_start_matches([' ', '\t', ':']).to_owned())
+        })
+        .unwrap_or_else(|| std::env::consts::ARCH.to_owned())
+}
+
+/// Runs the benchmark on `args.threads` worker threads.
+pub fn run(args: &EngineBenchArgs) -> anyhow::Result<EngineBenchReport> {
+    anyhow::ensure!(
+        (1..=bounds::PARTICLES).contains(&args.particles),
+        "--particles must be 1 to {}",
+        bounds::PARTICLES
+    );
+    anyhow::ensure!(
+        (1..=Space::MAX_DIMENSIONS).contains(&args.dims),
+        "--dims must be 1 to {}",
+        Space::MAX_DIMENSIONS
+    );
+    anyhow::ensure!(
+        args.sizes.iter().all(|&n| n >= 2) && args.repeats >= 1,
+        "--sizes must be 2 or more observations and --repeats at least 1"
+    );
+    let mut pool = rayon::ThreadPoolBuilder::new();
+    if let Some(threads) = args.threads {
+        pool = pool.num_threads(threads);
+    }
+    Ok(pool.build()?.install(|| time_suggestions(args)))
+}
+
+/// For each size n, the hyperparameters are fitted on n - 1 observations (untimed; MCMC: the
+/// chains burnt in); each repeat then restores that state and times `suggest` on n
+/// observations, which updates the hyperparameters on the new data (MCMC: one sweep of every
+/// chain; MAP: the mode searched again) and maximises the acquisition.
+fn time_suggestions(args: &EngineBenchArgs) -> EngineBenchReport {
+    let dims = args.dims;
     let strategy = args.strategy;
-    let settings = EngineSettings::defaults(dims, strategy, 0);
+    let mut settings = EngineSettings::defaults(dims, strategy, 0);
+    if args.hyperparameters == "map" {
+        settings.hyperparameters = Hyperparameters::Map;
+    } else if let Hyperparameters::Mcmc { particles, .. } = &mut settings.hyperparameters {
+        *particles = args.particles;
+    }
+    let objective = if dims == 3 {
+        hartmann3
+    } else {
+        styblinski_tang
+    };
     let max_n = args.sizes.iter().copied().max().unwrap_or(0);
     let observations: Vec<Observation> = latin_hypercube(max_n, dims, &mut seeded_rng(&[2024]))
         .into_iter()
         .map(|x| Observation {
-            y: hartmann3(&x),
+            y: objective(&x),
             x,
         })
         .collect();
@@ -133,11 +214,14 @@ pub fn run(args: &EngineBenchArgs) -> EngineBenchReport {
         });
     }
     EngineBenchReport {
+        cpu: cpu_name(),
+        isa: Isa::widest().name(),
         dims,
         strategy: match strategy {
             Strategy::Ubo => "ubo",
             Strategy::Bo => "bo",
         },
+        hyperparameters: args.hyperparameters.clone(),
         particles,
         sweeps_per_update: sweeps,
         global_evaluations: 500 * dims,
@@ -149,9 +233,14 @@ pub fn run(args: &EngineBenchArgs) -> EngineBenchReport {
 /// Prints the report as a table.
 pub fn print(report: &EngineBenchReport) {
     println!(
-        "engine: d = {}, {}, m = {} particles, {} sweep(s) per update, {} global acquisition evaluations, {} threads",
+        "cpu: {}; engine loops on {} (cap with {}=avx2|portable)",
+        report.cpu, report.isa, ISA_CAP_VARIABLE
+    );
+    println!(
+        "engine: d = {}, {}, {} hyperparameters, m = {} particles, {} sweep(s) per update, {} global acquisition evaluations, {} threads",
         report.dims,
         report.strategy,
+        report.hyperparameters,
         report.particles,
         report.sweeps_per_update,
         report.global_evaluations,

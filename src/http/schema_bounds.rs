@@ -86,8 +86,16 @@ pub fn apply(doc: &mut Value) {
         json!({"minimum": 0, "maximum": bounds::STAGNATION_JUMP}),
     );
     let lease = json!({"minimum": 1, "maximum": MAX_LEASE_SECONDS});
-    c(doc, &["StudyCreate", "properties", "lease_seconds"], lease.clone());
-    c(doc, &["StudySettings", "properties", "lease_seconds"], lease);
+    c(
+        doc,
+        &["StudyCreate", "properties", "lease_seconds"],
+        lease.clone(),
+    );
+    c(
+        doc,
+        &["StudySettings", "properties", "lease_seconds"],
+        lease,
+    );
     let seed = json!({"format": "uint64", "minimum": 0, "maximum": u64::MAX});
     c(doc, &["StudyCreate", "properties", "seed"], seed.clone());
     c(doc, &["StudySettings", "properties", "seed"], seed);

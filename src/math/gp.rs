@@ -233,8 +233,12 @@ impl GaussianProcess {
 /// v_c = L^-1 k_c by forward substitution and sigma_c^2 = s2 - |v_c|^2 (floored at 1e-12 s2).
 /// `work` (one row per training point) holds k and then v. Without `variance` the substitution
 /// is skipped and the variances are returned as zeros.
+///
+/// The pair step of the substitution runs over the block's points in chunks of `CHUNK`, so that
+/// its 2 x `CHUNK` accumulators stay in registers (see [`predict_block_on`]); each point's sums
+/// run in the same order whatever the chunk, so every chunk width gives the same bits.
 #[inline(always)]
-fn predict_block(
+fn predict_block<const CHUNK: usize>(
     gp: &GaussianProcess,
     block: &[Lanes],
     work: &mut [Lanes],
@@ -278,11 +282,19 @@ fn predict_block(
         if i + 1 < n {
             let (first, second) = current.split_at_mut(1);
             let (mut a0, mut a1) = (first[0].0, second[0].0);
-            for ((l0, l1), v) in l_row(i).iter().zip(l_row(i + 1)).zip(solved.iter()) {
-                for ((x0, x1), vc) in a0.iter_mut().zip(a1.iter_mut()).zip(&v.0) {
-                    *x0 = (-l0).mul_add(*vc, *x0);
-                    *x1 = (-l1).mul_add(*vc, *x1);
+            for chunk in (0..LANES).step_by(CHUNK) {
+                let lanes = chunk..chunk + CHUNK;
+                let mut c0: [f64; CHUNK] = a0[lanes.clone()].try_into().expect("a whole chunk");
+                let mut c1: [f64; CHUNK] = a1[lanes.clone()].try_into().expect("a whole chunk");
+                for ((l0, l1), v) in l_row(i).iter().zip(l_row(i + 1)).zip(solved.iter()) {
+                    for ((x0, x1), vc) in c0.iter_mut().zip(c1.iter_mut()).zip(&v.0[lanes.clone()])
+                    {
+                        *x0 = (-l0).mul_add(*vc, *x0);
+                        *x1 = (-l1).mul_add(*vc, *x1);
+                    }
                 }
+                a0[lanes.clone()].copy_from_slice(&c0);
+                a1[lanes].copy_from_slice(&c1);
             }
             solve_row(&mut first[0].0, &a0, l_row(i)[i], &mut explained);
             eliminate(&mut a1, &l_row(i + 1)[i..=i], first);
@@ -320,14 +332,42 @@ fn solve_row(out: &mut [f64; LANES], acc: &[f64; LANES], pivot: f64, explained: 
     }
 }
 
+/// [`predict_block`] on an instruction set, in the widest chunk of points whose accumulators
+/// fit its register file: the pair step keeps 2 x `CHUNK` values live, which at 32 points are 8
+/// of AVX-512's 32 vector registers but all 16 of AVX2's (the compiler then spilled four of
+/// them to the stack and back on every solved row). AVX2 and the portable path take 16 points.
+fn predict_block_on(
+    isa: Isa,
+    gp: &GaussianProcess,
+    block: &[Lanes],
+    work: &mut [Lanes],
+    variance: bool,
+) -> ([f64; LANES], [f64; LANES]) {
+    if isa == Isa::Avx512 {
+        predict_block_in_chunks_of_32(isa, gp, block, work, variance)
+    } else {
+        predict_block_in_chunks_of_16(isa, gp, block, work, variance)
+    }
+}
+
 multiversion! {
-    /// [`predict_block`] on an instruction set.
-    fn predict_block_on(
+    /// [`predict_block`] with chunks of 32 points (AVX-512: 4 registers per row).
+    fn predict_block_in_chunks_of_32(
         gp: &GaussianProcess,
         block: &[Lanes],
         work: &mut [Lanes],
         variance: bool,
-    ) -> ([f64; LANES], [f64; LANES]) => predict_block;
+    ) -> ([f64; LANES], [f64; LANES]) => predict_block::<32>;
+}
+
+multiversion! {
+    /// [`predict_block`] with chunks of 16 points (AVX2: 4 registers per row).
+    fn predict_block_in_chunks_of_16(
+        gp: &GaussianProcess,
+        block: &[Lanes],
+        work: &mut [Lanes],
+        variance: bool,
+    ) -> ([f64; LANES], [f64; LANES]) => predict_block::<16>;
 }
 
 #[cfg(test)]
@@ -390,8 +430,8 @@ mod tests {
         assert!((gp.log_likelihood() - ll).abs() < 1e-10);
     }
 
-    /// The vectorised paths (AVX-512, AVX2 + FMA, where the CPU has them) give the bits of the
-    /// portable one.
+    /// The vectorised paths (AVX-512, AVX2 + FMA, where the CPU has them), in either chunk
+    /// width, give the bits of the portable one.
     #[test]
     fn every_code_path_gives_the_same_bits() {
         let kernel = Matern52 {
@@ -410,10 +450,12 @@ mod tests {
             })
             .collect();
         let mut work = vec![Lanes::ZERO; 45];
-        let portable = predict_block(&gp, &block, &mut work, true);
+        let portable = predict_block::<LANES>(&gp, &block, &mut work, true);
         for isa in Isa::available() {
-            let path = predict_block_on(isa, &gp, &block, &mut work, true);
-            assert_eq!(path, portable, "{isa:?}");
+            let chunks_of_32 = predict_block_in_chunks_of_32(isa, &gp, &block, &mut work, true);
+            let chunks_of_16 = predict_block_in_chunks_of_16(isa, &gp, &block, &mut work, true);
+            assert_eq!(chunks_of_32, portable, "{isa:?}, chunks of 32");
+            assert_eq!(chunks_of_16, portable, "{isa:?}, chunks of 16");
         }
     }
 

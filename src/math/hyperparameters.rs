@@ -156,11 +156,19 @@ pub fn advance_chains(
     }
 }
 
-/// The posterior mode: a short slice-sampling run explores, the best state visited is refined by
-/// compass search. `stop` is asked between sweeps and rounds (see [`advance_chains`]).
+/// Slice-sampling sweeps of the MAP search from the prior mean, and from the previous mode
+/// (one observation fewer, so the new mode is near it: the sweeps only guard against a mode
+/// that moved; the compass search does the rest).
+pub const MAP_SWEEPS_COLD: usize = 30;
+pub const MAP_SWEEPS_WARM: usize = 5;
+
+/// The posterior mode: a short slice-sampling run from `start` explores (`sweeps` sweeps, see
+/// [`MAP_SWEEPS_COLD`]), the best state visited is refined by compass search. `stop` is asked
+/// between sweeps and rounds (see [`advance_chains`]).
 pub fn maximum_a_posteriori(
     posterior: &Posterior<'_>,
     start: &[f64],
+    sweeps: usize,
     seed: u64,
     stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<Vec<f64>, Interrupted> {
@@ -171,7 +179,7 @@ pub fn maximum_a_posteriori(
     let mut theta = start.to_vec();
     let mut logp = log_density(&theta);
     let mut best = (theta.clone(), logp);
-    for _ in 0..30 {
+    for _ in 0..sweeps {
         if stop() {
             return Err(Interrupted);
         }
@@ -243,7 +251,7 @@ mod tests {
             prior: Prior::default(),
         };
         let start = prior_mean(2, &posterior.prior);
-        let map = maximum_a_posteriori(&posterior, &start, 5, &never).unwrap();
+        let map = maximum_a_posteriori(&posterior, &start, MAP_SWEEPS_COLD, 5, &never).unwrap();
         let map_logp = posterior.log_density(&map);
         let mut chains = vec![start; 10];
         advance_chains(

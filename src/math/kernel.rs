@@ -51,7 +51,9 @@ impl Matern52 {
 #[derive(Debug, Clone)]
 pub struct PairwiseDifferences {
     n: usize,
-    /// For dimension k, the packed strictly-lower triangle: (x_i,k - x_j,k)^2 for j < i.
+    /// For dimension k, the strictly-lower triangle packed column by column:
+    /// (x_i,k - x_j,k)^2 for j = 0, 1, ... and i = j + 1 .. n, so that each column of the
+    /// Gram matrix's lower triangle is one contiguous run.
     per_dim: Vec<Vec<f64>>,
 }
 
@@ -61,8 +63,8 @@ impl PairwiseDifferences {
         let per_dim = (0..points.ncols())
             .map(|k| {
                 let mut v = Vec::with_capacity(n * (n.saturating_sub(1)) / 2);
-                for i in 0..n {
-                    for j in 0..i {
+                for j in 0..n {
+                    for i in j + 1..n {
                         let t = points[(i, k)] - points[(j, k)];
                         v.push(t * t);
                     }
@@ -81,31 +83,42 @@ impl PairwiseDifferences {
         self.n == 0
     }
 
-    /// The Gram matrix k(X, X) + diagonal * I (full, both triangles).
+    /// The lower triangle of the Gram matrix k(X, X) + diagonal * I (the strictly upper
+    /// triangle is left zero: the Cholesky factorisation reads the lower one only).
     pub fn gram(&self, kernel: &Matern52, diagonal: f64) -> Mat<f64> {
         let n = self.n;
-        let inv_l2: Vec<f64> = kernel.length_scales.iter().map(|l| 5.0 / (l * l)).collect();
+        let isa = Isa::widest();
         let pairs = n * n.saturating_sub(1) / 2;
         let mut r2 = vec![0.0; pairs];
-        for (dim, w) in self.per_dim.iter().zip(&inv_l2) {
-            for (acc, v) in r2.iter_mut().zip(dim) {
-                *acc += v * w;
-            }
+        for (dim, l) in self.per_dim.iter().zip(&kernel.length_scales) {
+            add_scaled_on(isa, &mut r2, dim, 5.0 / (l * l));
         }
         kernel.of_squared_distances(&mut r2);
         let mut gram = Mat::<f64>::zeros(n, n);
-        let mut p = 0;
-        for i in 0..n {
-            for j in 0..i {
-                let k = r2[p];
-                gram[(i, j)] = k;
-                gram[(j, i)] = k;
-                p += 1;
-            }
-            gram[(i, i)] = kernel.signal_variance + diagonal;
+        let mut rest = r2.as_slice();
+        for j in 0..n {
+            let column = gram.col_as_slice_mut(j);
+            column[j] = kernel.signal_variance + diagonal;
+            let (below, after) = rest.split_at(n - 1 - j);
+            column[j + 1..].copy_from_slice(below);
+            rest = after;
         }
         gram
     }
+}
+
+/// acc += values * factor, element by element (a multiply, then an add: the bits of the
+/// scalar loop on every path).
+#[inline(always)]
+fn add_scaled(acc: &mut [f64], values: &[f64], factor: f64) {
+    for (a, v) in acc.iter_mut().zip(values) {
+        *a += v * factor;
+    }
+}
+
+multiversion! {
+    /// [`add_scaled`] on an instruction set.
+    fn add_scaled_on(acc: &mut [f64], values: &[f64], factor: f64) => add_scaled;
 }
 
 /// s2 (1 + r + r^2 / 3) exp(-r) with r = sqrt(v), in place. Inlined into callers compiled for
@@ -226,12 +239,29 @@ mod tests {
         let gram = PairwiseDifferences::new(x.as_ref()).gram(&k, 0.25);
         for i in 0..5 {
             for j in 0..5 {
+                if j > i {
+                    assert_eq!(gram[(i, j)], 0.0, "the upper triangle is left zero");
+                    continue;
+                }
                 let a: Vec<f64> = (0..2).map(|c| x[(i, c)]).collect();
                 let b: Vec<f64> = (0..2).map(|c| x[(j, c)]).collect();
                 let v = k.value(&a, &b);
                 let diag = if i == j { 0.25 } else { 0.0 };
                 assert!((gram[(i, j)] - v - diag).abs() < 1e-13);
             }
+        }
+    }
+
+    #[test]
+    fn every_code_path_adds_the_same_bits() {
+        let values: Vec<f64> = (0..103).map(|i| (i as f64 * 0.37).sin().powi(2)).collect();
+        let start: Vec<f64> = (0..103).map(|i| i as f64 * 1e-3).collect();
+        let mut portable = start.clone();
+        add_scaled(&mut portable, &values, 55.5);
+        for isa in Isa::available() {
+            let mut path = start.clone();
+            add_scaled_on(isa, &mut path, &values, 55.5);
+            assert_eq!(path, portable, "{isa:?}");
         }
     }
 }

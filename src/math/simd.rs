@@ -42,12 +42,56 @@ impl Isa {
             .filter(|isa| isa.supported())
     }
 
-    /// The widest instruction set this CPU runs (the detection is cached by the standard
-    /// library, so this is cheap enough to call per block of work).
+    /// The widest instruction set this CPU runs, at most the cap set by the environment
+    /// variable [`ISA_CAP_VARIABLE`] (the detection and the cap are read once, so this is
+    /// cheap enough to call per block of work).
     pub fn widest() -> Isa {
-        Isa::available().next().unwrap_or(Isa::Portable)
+        static WIDEST: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
+        *WIDEST.get_or_init(|| {
+            let cap = std::env::var(ISA_CAP_VARIABLE)
+                .ok()
+                .and_then(|name| Isa::from_name(&name));
+            Isa::available()
+                .find(|isa| cap.is_none_or(|cap| isa.width() <= cap.width()))
+                .unwrap_or(Isa::Portable)
+        })
+    }
+
+    /// The instruction set a name (`avx512`, `avx2`, `portable`) means.
+    pub fn from_name(name: &str) -> Option<Isa> {
+        match name.trim().to_ascii_lowercase().as_str() {
+            "avx512" | "avx-512" => Some(Isa::Avx512),
+            "avx2" => Some(Isa::Avx2),
+            "portable" | "none" => Some(Isa::Portable),
+            _ => None,
+        }
+    }
+
+    /// Its name, as [`Isa::from_name`] reads it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Isa::Avx512 => "avx512",
+            Isa::Avx2 => "avx2",
+            Isa::Portable => "portable",
+        }
+    }
+
+    /// An order of the instruction sets by vector width.
+    fn width(self) -> u8 {
+        match self {
+            Isa::Avx512 => 2,
+            Isa::Avx2 => 1,
+            Isa::Portable => 0,
+        }
     }
 }
+
+/// The environment variable that caps the instruction set of the engine's own vectorised
+/// loops: `UBO_MAX_ISA=avx2` runs an AVX-512 machine's engine on the AVX2 + FMA path (to
+/// measure what an AVX2-only machine gets, or to work around a CPU whose AVX-512 clocks down),
+/// `portable` on the compilation target's. Every path gives the same bits. faer's own kernels
+/// (the Cholesky factorisations) are built without AVX-512 and are not affected.
+pub const ISA_CAP_VARIABLE: &str = "UBO_MAX_ISA";
 
 /// `multiversion! { fn name(args) -> T => body; }` defines `fn name(isa: Isa, args) -> T`,
 /// which runs `body(args)` compiled for `isa` when the CPU supports it, and the portable
