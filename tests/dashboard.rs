@@ -161,6 +161,17 @@ impl WebDriverCompatibleCommand for BrowserLog {
     }
 }
 
+/// Asserts that the console logged no SEVERE entry since the last read, apart from refused
+/// network calls answered with `refused` (Chromium logs those as errors).
+async fn assert_no_console_errors(browser: &Browser, refused: Option<u16>) {
+    let errors = console_errors(browser).await;
+    let expected = |e: &String| {
+        refused
+            .is_some_and(|status| e.starts_with("\"network\"") && e.contains(&status.to_string()))
+    };
+    assert!(errors.iter().all(expected), "console errors: {errors:?}");
+}
+
 /// The SEVERE entries of the console log since the last read.
 async fn console_errors(browser: &Browser) -> Vec<String> {
     let log = browser
@@ -438,8 +449,7 @@ async fn the_list_shows_each_study_with_its_counts_and_incumbents() {
         let url = browser.current_url().await.unwrap();
         assert_eq!(url.path(), format!("/studies/{}", study.id));
         wait_count(&browser, "#trials tbody tr", 12).await;
-        let errors = console_errors(&browser).await;
-        assert!(errors.is_empty(), "console errors: {errors:?}");
+        assert_no_console_errors(&browser, None).await;
 
         // A study that does not exist: the API's problem body in the banner.
         browser
@@ -462,13 +472,7 @@ async fn the_list_shows_each_study_with_its_counts_and_incumbents() {
             "study 999 does not exist"
         );
         screenshot(&browser, &shots_dir(), "error.png").await;
-        let errors = console_errors(&browser).await;
-        assert!(
-            errors
-                .iter()
-                .all(|e| e.starts_with("\"network\"") && e.contains("404")),
-            "console errors: {errors:?}"
-        );
+        assert_no_console_errors(&browser, Some(404)).await;
         browser.close().await.unwrap();
     })
     .await;
@@ -612,8 +616,7 @@ async fn the_study_page_shows_trials_incumbents_convergence_and_the_model() {
 
         browser.execute("window.scrollTo(0, 0); return true;", vec![]).await.unwrap();
         screenshot(&browser, &shots_dir(), "study.png").await;
-        let errors = console_errors(&browser).await;
-        assert!(errors.is_empty(), "console errors: {errors:?}");
+        assert_no_console_errors(&browser, None).await;
         browser.close().await.unwrap();
     })
     .await;
@@ -671,8 +674,7 @@ async fn the_study_page_follows_new_trials_without_a_reload() {
         )
         .await;
         screenshot(&browser, &shots_dir(), "live-after.png").await;
-        let errors = console_errors(&browser).await;
-        assert!(errors.is_empty(), "console errors: {errors:?}");
+        assert_no_console_errors(&browser, None).await;
         browser.close().await.unwrap();
     })
     .await;
@@ -749,13 +751,7 @@ async fn a_server_with_tokens_gets_a_token_prompt_then_works_with_a_read_token()
         screenshot(&browser, &shots_dir(), "token-study.png").await;
 
         // The only errors are the refused calls before the token (Chromium logs them).
-        let errors = console_errors(&browser).await;
-        assert!(
-            errors
-                .iter()
-                .all(|e| e.starts_with("\"network\"") && e.contains("401")),
-            "console errors: {errors:?}"
-        );
+        assert_no_console_errors(&browser, Some(401)).await;
         browser.close().await.unwrap();
     })
     .await;
@@ -868,8 +864,7 @@ async fn readme_screenshots() {
             .unwrap();
         tokio::time::sleep(Duration::from_millis(300)).await;
         screenshot(&browser, &shots, "slice.png").await;
-        let errors = console_errors(&browser).await;
-        assert!(errors.is_empty(), "console errors: {errors:?}");
+        assert_no_console_errors(&browser, None).await;
         browser.close().await.unwrap();
     })
     .await;
