@@ -22,6 +22,16 @@ setup:
 	    exit 1; \
 	  fi; \
 	fi
+	@# PostgreSQL's server binaries (initdb, pg_ctl) for the tests on the PostgreSQL backend; the
+	@# tests start their own throwaway server. Without them those tests say so and pass.
+	@if ! command -v initdb >/dev/null && ! ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1; then \
+	  if [ "$$(id -u)" = 0 ]; then \
+	    echo "setup: installing postgresql (for the PostgreSQL backend's tests)"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql; \
+	  else \
+	    echo "setup: PostgreSQL not found; its tests will be skipped (sudo apt-get install -y postgresql)"; \
+	  fi; \
+	fi
 	@command -v $(CARGO) >/dev/null || { echo "setup: cargo not found; install Rust from https://rustup.rs"; exit 1; }
 
 # One 3-D UBO study with the collision penalty on the mug, against a server started in-process:

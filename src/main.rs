@@ -1,10 +1,9 @@
-use std::path::PathBuf;
-
 use clap::{Parser, Subcommand};
 use tracing_subscriber::EnvFilter;
 
 use ubo::cli::DurabilityArg;
 use ubo::http::{ConnectionLimits, RequestLimits, ServerConfig};
+use ubo::storage::Location;
 
 #[derive(Parser)]
 #[command(
@@ -33,9 +32,11 @@ enum Command {
         /// Address to listen on.
         #[arg(long, env = "UBO_ADDR", default_value = "127.0.0.1:8080")]
         addr: String,
-        /// SQLite database file; created, and migrated, at start.
+        /// The database: a SQLite file (a path or sqlite:PATH; created, and migrated, at start)
+        /// or a PostgreSQL URL (postgres://user:password@host:port/database; migrated at start;
+        /// any number of servers may share it).
         #[arg(long, env = "UBO_DB", default_value = "./ubo.db")]
-        db: PathBuf,
+        db: Location,
         /// `process`: a told result survives the server being killed (SQLite synchronous=NORMAL);
         /// `power`: it also survives a power loss (synchronous=FULL, an fsync per commit).
         #[arg(long, env = "UBO_DURABILITY", value_enum, default_value_t = DurabilityArg::Process)]
@@ -47,9 +48,9 @@ enum Command {
     },
     /// API tokens, in the server's database.
     Token {
-        /// SQLite database file (the server's).
+        /// The server's database: a SQLite file or a PostgreSQL URL.
         #[arg(long, env = "UBO_DB", default_value = "./ubo.db", global = true)]
-        db: PathBuf,
+        db: Location,
         #[command(subcommand)]
         command: TokenCommand,
     },
@@ -178,7 +179,7 @@ async fn shutdown_signal() {
 }
 
 /// `ubo token ...`.
-async fn token(db: &std::path::Path, command: TokenCommand) -> anyhow::Result<()> {
+async fn token(db: &Location, command: TokenCommand) -> anyhow::Result<()> {
     let db = ubo::storage::Db::open(db, ubo::storage::Durability::Process).await?;
     match command {
         TokenCommand::Create { scope, name } => {
@@ -232,7 +233,7 @@ async fn main() -> anyhow::Result<()> {
         } => {
             let listener = tokio::net::TcpListener::bind(&addr).await?;
             let loopback = listener.local_addr()?.ip().is_loopback();
-            tracing::info!(addr = %listener.local_addr()?, db = %db.display(), ?durability, "listening");
+            tracing::info!(addr = %listener.local_addr()?, %db, ?durability, "listening");
             let config = ServerConfig {
                 durability: durability.into(),
                 allowed_hosts: limits.allowed_hosts,

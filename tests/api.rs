@@ -1,14 +1,16 @@
 //! The API's happy paths over real HTTP against a real SQLite file.
 
+#[macro_use]
 mod common;
 
-use common::{TestServer, ok, problem, quick_study};
+use common::{Backend, TestServer, ok, problem, quick_study};
 use serde_json::json;
 use ubo::wire::{Best, Page, PredictResponse, Progress, Study, Trial, TrialOrigin, TrialState};
 
-#[tokio::test]
-async fn a_study_goes_from_create_to_best() {
-    let server = TestServer::start().await;
+on_both_backends!(a_study_goes_from_create_to_best, #[tokio::test]);
+
+async fn a_study_goes_from_create_to_best(backend: Backend) {
+    let server = TestServer::start_on(backend).await;
     let study = server.create_study(quick_study("lifecycle", 3)).await;
     assert_eq!(study.settings.initial_design, 3);
     assert_eq!(study.settings.input_noise, vec![0.03]);
@@ -117,9 +119,10 @@ async fn a_study_goes_from_create_to_best() {
     server.stop().await;
 }
 
-#[tokio::test]
-async fn telling_is_idempotent_and_conflicts_are_refused() {
-    let server = TestServer::start().await;
+on_both_backends!(telling_is_idempotent_and_conflicts_are_refused, #[tokio::test]);
+
+async fn telling_is_idempotent_and_conflicts_are_refused(backend: Backend) {
+    let server = TestServer::start_on(backend).await;
     let study = server.create_study(quick_study("tell", 5)).await;
     let trial = server.ask(study.id, json!({})).await.trials.remove(0);
     let first = server
@@ -152,9 +155,10 @@ async fn telling_is_idempotent_and_conflicts_are_refused() {
     server.stop().await;
 }
 
-#[tokio::test]
-async fn a_client_id_makes_ask_retry_safe() {
-    let server = TestServer::start().await;
+on_both_backends!(a_client_id_makes_ask_retry_safe, #[tokio::test]);
+
+async fn a_client_id_makes_ask_retry_safe(backend: Backend) {
+    let server = TestServer::start_on(backend).await;
     let study = server.create_study(quick_study("retry", 10)).await;
     let first = server
         .ask(study.id, json!({"count": 2, "client_id": "robot-1"}))
@@ -181,9 +185,10 @@ async fn a_client_id_makes_ask_retry_safe() {
     server.stop().await;
 }
 
-#[tokio::test]
-async fn imports_listing_budget_and_delete() {
-    let server = TestServer::start().await;
+on_both_backends!(imports_listing_budget_and_delete, #[tokio::test]);
+
+async fn imports_listing_budget_and_delete(backend: Backend) {
+    let server = TestServer::start_on(backend).await;
     let mut body = quick_study("budget", 2);
     body["budget"] = json!(3);
     body["metadata"] = json!({"object": "mug"});
@@ -286,9 +291,10 @@ async fn imports_listing_budget_and_delete() {
     server.stop().await;
 }
 
-#[tokio::test]
-async fn health_metrics_and_openapi_answer() {
-    let server = TestServer::start().await;
+on_both_backends!(health_metrics_and_openapi_answer, #[tokio::test]);
+
+async fn health_metrics_and_openapi_answer(backend: Backend) {
+    let server = TestServer::start_on(backend).await;
     let study = server.create_study(quick_study("metrics", 2)).await;
     let trial = server.ask(study.id, json!({})).await.trials.remove(0);
     server

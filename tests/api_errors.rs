@@ -1,8 +1,9 @@
 //! Every bad request gets an RFC 9457 problem body saying what is wrong, and changes nothing.
 
+#[macro_use]
 mod common;
 
-use common::{TestServer, problem, quick_study};
+use common::{Backend, TestServer, problem, quick_study};
 use serde_json::json;
 
 /// One bad request and the problem it must produce.
@@ -67,9 +68,10 @@ async fn snapshot(server: &TestServer, study: i64) -> String {
     format!("{study}\n{trials}\n{studies}")
 }
 
-#[tokio::test]
-async fn bad_requests_get_problem_bodies_and_change_nothing() {
-    let server = TestServer::start().await;
+on_both_backends!(bad_requests_get_problem_bodies_and_change_nothing, #[tokio::test]);
+
+async fn bad_requests_get_problem_bodies_and_change_nothing(backend: Backend) {
+    let server = TestServer::start_on(backend).await;
     let mut body = quick_study("errors", 3);
     body["parameters"] = json!([
         {"name": "x", "low": 0.0, "high": 1.0},
@@ -302,9 +304,10 @@ async fn check(server: &TestServer, case: &Case) -> Result<(), String> {
     Ok(())
 }
 
-#[tokio::test]
-async fn predict_before_any_observation_is_a_conflict() {
-    let server = TestServer::start().await;
+on_both_backends!(predict_before_any_observation_is_a_conflict, #[tokio::test]);
+
+async fn predict_before_any_observation_is_a_conflict(backend: Backend) {
+    let server = TestServer::start_on(backend).await;
     let study = server.create_study(quick_study("empty", 2)).await;
     let path = format!("/v1/studies/{}/predict", study.id);
     let p = problem(

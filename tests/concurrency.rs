@@ -1,12 +1,13 @@
 //! 16 concurrent clients asking and telling on one study: no point handed out twice or closer
 //! to another than the separation rule allows, no lost tell.
 
+#[macro_use]
 mod common;
 
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use common::{TestServer, ok, scaled_distance};
+use common::{Backend, TestServer, ok, scaled_distance};
 use serde_json::json;
 use ubo::wire::{Page, Trial, TrialOrigin, TrialState};
 
@@ -17,13 +18,14 @@ fn objective(x: &[f64]) -> f64 {
     -((x[0] - 0.3).powi(2) + (x[1] - 0.6).powi(2))
 }
 
+on_both_backends!(sixteen_clients_get_separated_points_and_lose_no_tell, #[tokio::test(flavor = "multi_thread", worker_threads = 2)]);
+
 /// 16 robots on one UBO study with the default model (MCMC), each holding its trial a while:
 /// every point a client receives keeps the separation rule from every point other clients hold,
 /// and at the end no two trials of the study are closer than the rule (a pair was either
 /// pending at once, or one was observed before the other was asked); every tell arrived.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn sixteen_clients_get_separated_points_and_lose_no_tell() {
-    let server = Arc::new(TestServer::start().await);
+async fn sixteen_clients_get_separated_points_and_lose_no_tell(backend: Backend) {
+    let server = Arc::new(TestServer::start_on(backend).await);
     let study = server
         .create_study(json!({
             "name": "sixteen robots",
@@ -125,9 +127,10 @@ async fn sixteen_clients_get_separated_points_and_lose_no_tell() {
     common::assert_separated(&trials.items[..], 10);
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn points_pending_at_the_same_time_all_differ() {
-    let server = Arc::new(TestServer::start().await);
+on_both_backends!(points_pending_at_the_same_time_all_differ, #[tokio::test(flavor = "multi_thread", worker_threads = 2)]);
+
+async fn points_pending_at_the_same_time_all_differ(backend: Backend) {
+    let server = Arc::new(TestServer::start_on(backend).await);
     let study = server
         .create_study(json!({
             "name": "rounds",

@@ -2,13 +2,14 @@
 //! poisons the server. Each gets a 4xx problem body, changes nothing stored, and leaves the
 //! server answering `/healthz`.
 
+#[macro_use]
 mod common;
 
 use std::io::{Read, Write};
 use std::net::TcpStream;
 use std::time::{Duration, Instant};
 
-use common::Binary;
+use common::{Backend, Binary};
 use serde_json::{Value, json};
 use ubo::wire::{Problem, Study};
 
@@ -92,11 +93,13 @@ fn study(extra: Value) -> String {
     s.to_string()
 }
 
+on_both_backends!(unbounded_settings_names_and_bodies_are_refused_and_change_nothing, #[tokio::test(flavor = "multi_thread", worker_threads = 2)]);
+
 /// Cases 1 to 3 and 6: settings, bounds, names and bodies beyond what the server takes.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn unbounded_settings_names_and_bodies_are_refused_and_change_nothing() {
+async fn unbounded_settings_names_and_bodies_are_refused_and_change_nothing(backend: Backend) {
     let dir = tempfile::tempdir().unwrap();
-    let server = Binary::start(&dir.path().join("ubo.db"), &[]).await;
+    let db = backend.fresh_db(dir.path()).await;
+    let server = Binary::start(&db, &[]).await;
     let kept: Study = server
         .post(
             "/v1/studies",
@@ -294,12 +297,14 @@ async fn a_stored_study_beyond_the_bounds_is_refused_not_run() {
     }
 }
 
+on_both_backends!(qualities_the_model_cannot_represent_are_refused, #[tokio::test(flavor = "multi_thread", worker_threads = 2)]);
+
 /// Case 4: qualities whose squares overflow are refused with the usable range; nothing stored
 /// moves, and the model stays finite.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn qualities_the_model_cannot_represent_are_refused() {
+async fn qualities_the_model_cannot_represent_are_refused(backend: Backend) {
     let dir = tempfile::tempdir().unwrap();
-    let server = Binary::start(&dir.path().join("ubo.db"), &[]).await;
+    let db = backend.fresh_db(dir.path()).await;
+    let server = Binary::start(&db, &[]).await;
     let s: Study = server
         .post(
             "/v1/studies",
@@ -369,12 +374,14 @@ async fn qualities_the_model_cannot_represent_are_refused() {
     alive(&server).await;
 }
 
+on_both_backends!(problem_bodies_keep_their_type_at_any_size, #[tokio::test(flavor = "multi_thread", worker_threads = 2)]);
+
 /// Case 5: a 422 whose list of errors would be huge keeps its type; the list is cut with a
 /// count.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn problem_bodies_keep_their_type_at_any_size() {
+async fn problem_bodies_keep_their_type_at_any_size(backend: Backend) {
     let dir = tempfile::tempdir().unwrap();
-    let server = Binary::start(&dir.path().join("ubo.db"), &[]).await;
+    let db = backend.fresh_db(dir.path()).await;
+    let server = Binary::start(&db, &[]).await;
     let long = "d".repeat(100_000);
     let body = json!({"name": "d", "parameters": [
         {"name": long, "low": 0, "high": 1}, {"name": long, "low": 0, "high": 1}]});
@@ -424,14 +431,16 @@ fn half_sent(port: u16) -> TcpStream {
     stream
 }
 
+on_both_backends!(slow_clients_foreign_hosts_and_other_origins_are_refused, #[tokio::test(flavor = "multi_thread", worker_threads = 2)]);
+
 /// Case 7: half-sent requests are cut off after the header timeout (and do not hold the
 /// connection slots), a foreign Host is refused on a loopback server, and a cross-origin call
 /// is refused unless its origin is named.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn slow_clients_foreign_hosts_and_other_origins_are_refused() {
+async fn slow_clients_foreign_hosts_and_other_origins_are_refused(backend: Backend) {
     let dir = tempfile::tempdir().unwrap();
+    let db = backend.fresh_db(dir.path()).await;
     let server = Binary::start(
-        &dir.path().join("ubo.db"),
+        &db,
         &[
             "--header-timeout",
             "1",
@@ -524,12 +533,13 @@ async fn slow_clients_foreign_hosts_and_other_origins_are_refused() {
     alive(&server).await;
 }
 
+on_both_backends!(long_engine_calls_stop_at_their_limit_and_at_sigterm, #[tokio::test(flavor = "multi_thread", worker_threads = 2)]);
+
 /// Case 2 at run time: an engine call past the server's limit stops and answers 503 (nothing
 /// stored, the server free); and SIGTERM stops the server within 5 s while an engine call runs.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn long_engine_calls_stop_at_their_limit_and_at_sigterm() {
+async fn long_engine_calls_stop_at_their_limit_and_at_sigterm(backend: Backend) {
     let dir = tempfile::tempdir().unwrap();
-    let db = dir.path().join("ubo.db");
+    let db = backend.fresh_db(dir.path()).await;
     let heavy = json!({
         "name": "heavy", "parameters": [{"name": "a", "low": 0, "high": 1}, {"name": "b", "low": 0, "high": 1}],
         "initial_design": 0,

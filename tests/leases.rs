@@ -2,11 +2,12 @@
 //! of the fantasies and the budget, shown in the counts and the metrics), a heartbeating client
 //! keeps its trial, a late tell is accepted, and a lease survives a restart.
 
+#[macro_use]
 mod common;
 
 use std::time::Duration;
 
-use common::Binary;
+use common::{Backend, Binary};
 use serde_json::{Value, json};
 use ubo::wire::{AskResponse, Progress, Study, Trial, TrialState};
 
@@ -52,10 +53,12 @@ async fn metric(server: &Binary, line: &str) -> String {
         .to_owned()
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_vanished_clients_trials_expire_and_leave_the_model_and_the_budget() {
+on_both_backends!(a_vanished_clients_trials_expire_and_leave_the_model_and_the_budget, #[tokio::test(flavor = "multi_thread", worker_threads = 2)]);
+
+async fn a_vanished_clients_trials_expire_and_leave_the_model_and_the_budget(backend: Backend) {
     let dir = tempfile::tempdir().unwrap();
-    let server = Binary::start(&dir.path().join("ubo.db"), &[]).await;
+    let db = backend.fresh_db(dir.path()).await;
+    let server = Binary::start(&db, &[]).await;
     // Three studies alike: one whose client vanishes holding three trials (1 s leases); one
     // that abandons three trials (never fantasies either); one that keeps three pending.
     let vanished = started(&server, "vanished", 1).await;
@@ -116,10 +119,12 @@ async fn a_vanished_clients_trials_expire_and_leave_the_model_and_the_budget() {
     assert!(gone.trials.iter().all(|t| t.id != again.trials[0].id));
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_heartbeating_client_keeps_its_trial_and_a_late_tell_is_accepted() {
+on_both_backends!(a_heartbeating_client_keeps_its_trial_and_a_late_tell_is_accepted, #[tokio::test(flavor = "multi_thread", worker_threads = 2)]);
+
+async fn a_heartbeating_client_keeps_its_trial_and_a_late_tell_is_accepted(backend: Backend) {
     let dir = tempfile::tempdir().unwrap();
-    let server = Binary::start(&dir.path().join("ubo.db"), &[]).await;
+    let db = backend.fresh_db(dir.path()).await;
+    let server = Binary::start(&db, &[]).await;
     let s = started(&server, "heartbeats", 1).await;
     let kept = ask(&server, s.id, json!({})).await.trials.remove(0);
     let lapsed = ask(&server, s.id, json!({})).await.trials.remove(0);
@@ -172,12 +177,13 @@ async fn a_heartbeating_client_keeps_its_trial_and_a_late_tell_is_accepted() {
     );
 }
 
+on_both_backends!(leases_survive_a_restart_on_the_database_clock, #[tokio::test(flavor = "multi_thread", worker_threads = 2)]);
+
 /// Leases are stored with the trial, on the database's clock: one survives a restart
 /// unchanged, and one that runs out while the server is down is expired when it is back.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn leases_survive_a_restart_on_the_database_clock() {
+async fn leases_survive_a_restart_on_the_database_clock(backend: Backend) {
     let dir = tempfile::tempdir().unwrap();
-    let db = dir.path().join("ubo.db");
+    let db = backend.fresh_db(dir.path()).await;
     let server = Binary::start(&db, &[]).await;
     let long = started(&server, "long", 600).await;
     let short = started(&server, "short", 1).await;

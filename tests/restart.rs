@@ -1,11 +1,12 @@
 //! The `ubo` binary killed with SIGKILL in the middle of a study and started again on the same
 //! database: nothing told is lost, and the study continues exactly as if it had not stopped.
 
+#[macro_use]
 mod common;
 
 use std::process::Command;
 
-use common::Binary;
+use common::{Backend, Binary};
 use serde_json::{Value, json};
 use ubo::wire::{AskResponse, Id, Page, Study, Trial, TrialState};
 
@@ -40,10 +41,11 @@ fn study_body(name: &str) -> Value {
     })
 }
 
-#[tokio::test]
-async fn a_killed_server_loses_nothing_and_continues_the_study() {
+on_both_backends!(a_killed_server_loses_nothing_and_continues_the_study, #[tokio::test]);
+
+async fn a_killed_server_loses_nothing_and_continues_the_study(backend: Backend) {
     let dir = tempfile::tempdir().unwrap();
-    let db = dir.path().join("ubo.db");
+    let db = backend.fresh_db(dir.path()).await;
 
     let first = Binary::start(&db, &[]).await;
     let reference: Study = first.post("/v1/studies", study_body("uninterrupted")).await;

@@ -2,17 +2,18 @@
 //! `/v1` route refused without a token of its scope (401 or 403, a problem body, nothing
 //! changed), and a server on a non-loopback address refusing to start without one.
 
+#[macro_use]
 mod common;
 
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use common::Binary;
+use common::{Backend, Binary};
 use serde_json::{Value, json};
 use ubo::wire::{Problem, Study};
 
 /// `ubo token ...` on `db`: its standard output.
-fn token_cli(db: &std::path::Path, args: &[&str]) -> String {
+fn token_cli(db: &str, args: &[&str]) -> String {
     let out = Command::new(env!("CARGO_BIN_EXE_ubo"))
         .arg("token")
         .args(args)
@@ -52,10 +53,11 @@ async fn call(
     (status, response.json::<Problem>().await.ok())
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn every_route_needs_a_token_of_its_scope() {
+on_both_backends!(every_route_needs_a_token_of_its_scope, #[tokio::test(flavor = "multi_thread", worker_threads = 2)]);
+
+async fn every_route_needs_a_token_of_its_scope(backend: Backend) {
     let dir = tempfile::tempdir().unwrap();
-    let db = dir.path().join("ubo.db");
+    let db = backend.fresh_db(dir.path()).await;
     let server = Binary::start(&db, &[]).await;
     // Without tokens a loopback server is open: a study to work on.
     let s: Study = server
@@ -276,10 +278,11 @@ async fn every_route_needs_a_token_of_its_scope() {
     assert!(problem.unwrap().detail.contains("ubo token create"));
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_server_on_an_open_address_needs_a_token_to_start() {
+on_both_backends!(a_server_on_an_open_address_needs_a_token_to_start, #[tokio::test(flavor = "multi_thread", worker_threads = 2)]);
+
+async fn a_server_on_an_open_address_needs_a_token_to_start(backend: Backend) {
     let dir = tempfile::tempdir().unwrap();
-    let db = dir.path().join("ubo.db");
+    let db = backend.fresh_db(dir.path()).await;
     let refused = Command::new(env!("CARGO_BIN_EXE_ubo"))
         .args(["serve", "--addr", "0.0.0.0:0"])
         .arg("--db")

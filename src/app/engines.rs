@@ -17,12 +17,20 @@ use super::observations::{ObservationLog, StudyData};
 /// The engine of one study and its observation log; built from the database (settings, saved
 /// chain, trials) on first use, and dropped again if an engine call fails, so that the next
 /// call starts from stored state.
+///
+/// Several servers may share the database (PostgreSQL): every use reads the study's row, and
+/// when its version moved since the last look, the slot catches up: an engine whose chain is
+/// not the stored one (another server fitted since) is dropped and rebuilt from the stored
+/// chain, and the log is brought up to date. Engine calls of a study run under its
+/// [`crate::storage::StudyLock`], so nobody changes the chain during one.
 #[derive(Default)]
 pub struct EngineSlot {
-    /// The study's definition; it never changes, except for the chain, which the engine holds.
+    /// The study as last read.
     study: Option<Arc<StudyRecord>>,
     engine: Option<Engine>,
     log: ObservationLog,
+    /// The study version the log was last brought up to.
+    logged: Option<i64>,
     /// Set when the study is deleted, for callers that were waiting for the slot.
     deleted: bool,
 }
@@ -62,6 +70,7 @@ impl EngineSlot {
         self.study = None;
         self.engine = None;
         self.log = ObservationLog::default();
+        self.logged = None;
     }
 
     /// Marks the study deleted: later calls through this slot find no study.
@@ -70,24 +79,45 @@ impl EngineSlot {
         self.deleted = true;
     }
 
-    /// The study's definition, read from the database on first use.
+    /// The study as stored now. When its version moved since the last look (a write here or on
+    /// another server), an engine whose chain is not the stored one is dropped, so that the
+    /// next call restores it from the stored chain; a study deleted elsewhere is gone here too.
     pub async fn study(&mut self, db: &Db, id: Id) -> Result<Arc<StudyRecord>, AppError> {
         if self.deleted {
             return Err(AppError::StudyNotFound(id));
         }
-        if let Some(study) = &self.study {
+        let Some(stored) = db.study(id).await? else {
+            self.mark_deleted();
+            return Err(AppError::StudyNotFound(id));
+        };
+        if let Some(study) = &self.study
+            && study.version == stored.version
+        {
             return Ok(study.clone());
         }
-        let study = Arc::new(db.study(id).await?.ok_or(AppError::StudyNotFound(id))?);
+        if let Some(engine) = &self.engine
+            && engine.chain_state() != stored.chain.as_ref()
+        {
+            tracing::debug!(
+                study = id,
+                "the stored chain moved on: engine rebuilt from it"
+            );
+            self.engine = None;
+        }
+        let study = Arc::new(stored);
         self.study = Some(study.clone());
         Ok(study)
     }
 
-    /// The study's observation log, brought up to date from the database.
+    /// The study's observation log, brought up to date from the database when `study` (as
+    /// [`Self::study`] read it) has another version than the log has seen.
     pub async fn log(&mut self, db: &Db, study: &StudyRecord) -> Result<&ObservationLog, AppError> {
-        if let Err(e) = self.log.refresh(db, study).await {
-            self.reset();
-            return Err(e.into());
+        if self.logged != Some(study.version) {
+            if let Err(e) = self.log.refresh(db, study).await {
+                self.reset();
+                return Err(e.into());
+            }
+            self.logged = Some(study.version);
         }
         Ok(&self.log)
     }

@@ -22,7 +22,7 @@ pub use observations::{ObservationLog, StudyData};
 
 use crate::storage::{AskedTrial, Db, NewStudy, StudyRecord, TellResult, TrialRecord};
 use crate::study::counts::MAX_TRIALS;
-use crate::study::engine::{ChainState, EngineError, Incumbent, Origin, Prediction, Suggestion};
+use crate::study::engine::{EngineError, Incumbent, Origin, Prediction, Suggestion};
 use crate::study::lease;
 use crate::study::outcome::QualityRange;
 use crate::study::settings::SettingsRequest;
@@ -303,9 +303,11 @@ impl StudyService {
         }
         let slot = self.engines.slot(id);
         let mut slot = slot.lock().await;
-        let study = slot.study(&self.db, id).await?;
+        // Held from reading the pending points to storing the new ones, across servers.
+        let lock = self.db.lock_study(id).await?;
         // Trials whose lease ran out leave the fantasies and the budget before anything is read.
         self.db.expire_leases(Some(id)).await?;
+        let study = slot.study(&self.db, id).await?;
         if let Some(client) = &client_id {
             let held = self.db.client_pending(id, client).await?;
             if !held.is_empty() {
@@ -341,7 +343,7 @@ impl StudyService {
         let stored = self
             .db
             .insert_asked(
-                id,
+                lock,
                 client_id.as_deref(),
                 &trials,
                 study.lease_seconds,
@@ -481,6 +483,7 @@ impl StudyService {
     pub async fn best(&self, id: Id) -> Result<BestView, AppError> {
         let slot = self.engines.slot(id);
         let mut slot = slot.lock().await;
+        let lock = self.db.lock_study(id).await?;
         let study = slot.study(&self.db, id).await?;
         let data = slot.data(&self.db, &study).await?;
         let mut best = BestView {
@@ -500,7 +503,11 @@ impl StudyService {
             })
             .await?
         };
-        self.save_refit(&study, run.refit.as_ref()).await?;
+        if let Err(e) = self.db.save_chain(lock, run.refit.as_ref()).await {
+            // The engine moved on but its state was not saved: rebuild it from what was.
+            slot.reset();
+            return Err(e.into());
+        }
         let incumbent = |i: &Incumbent| -> Result<IncumbentView, AppError> {
             let trial_id = *data.observed_trials.get(i.index).ok_or_else(|| {
                 EngineError::Contract(format!("incumbent index {} out of range", i.index))
@@ -532,6 +539,7 @@ impl StudyService {
         }
         let slot = self.engines.slot(id);
         let mut slot = slot.lock().await;
+        let lock = self.db.lock_study(id).await?;
         let study = slot.study(&self.db, id).await?;
         let units = points
             .iter()
@@ -550,7 +558,11 @@ impl StudyService {
             })
             .await?
         };
-        self.save_refit(&study, run.refit.as_ref()).await?;
+        if let Err(e) = self.db.save_chain(lock, run.refit.as_ref()).await {
+            // The engine moved on but its state was not saved: rebuild it from what was.
+            slot.reset();
+            return Err(e.into());
+        }
         let points = points
             .into_iter()
             .zip(units.iter().cloned())
@@ -558,17 +570,6 @@ impl StudyService {
             .map(|((given, unit), p)| (given, unit, p))
             .collect();
         Ok(Predictions { points })
-    }
-
-    async fn save_refit(
-        &self,
-        study: &StudyRecord,
-        refit: Option<&ChainState>,
-    ) -> Result<(), AppError> {
-        if let Some(chain) = refit {
-            self.db.save_chain(study.id, chain).await?;
-        }
-        Ok(())
     }
 }
 

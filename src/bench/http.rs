@@ -6,6 +6,10 @@
 //!    trials; then each of `asks` timed asks is followed by an abandoning tell, so every ask sees
 //!    the same n. The server reports the engine's time in `Server-Timing`; the added latency is
 //!    the client's round trip minus that.
+//!
+//! `--db postgres://...` runs it on PostgreSQL, and `--replicas N` with N servers (each its own
+//! pool and engine pool, in this process) on that one database: tells and asks go round-robin
+//! to the servers, so with two every ask lands on a server whose engine the other moved on.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -17,7 +21,7 @@ use ubo_client::Client;
 
 use crate::cli::DurabilityArg;
 use crate::http::{AppState, router};
-use crate::storage::{AskedTrial, Db};
+use crate::storage::{AskedTrial, Db, Location};
 use crate::study::TrialOrigin;
 use crate::wire;
 
@@ -38,6 +42,13 @@ pub struct HttpBenchArgs {
     pub asks: usize,
     #[arg(long, value_enum, default_value_t = DurabilityArg::Process)]
     pub durability: DurabilityArg,
+    /// The database: a PostgreSQL URL (its studies are left in it), or by default a SQLite
+    /// file in a temporary directory.
+    #[arg(long)]
+    pub db: Option<Location>,
+    /// Servers on the database (PostgreSQL only for more than one).
+    #[arg(long, default_value_t = 1)]
+    pub replicas: usize,
     /// Also write the JSON report to this file.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -67,6 +78,8 @@ impl Summary {
 /// The benchmark's results.
 #[derive(Debug, Clone, Serialize)]
 pub struct HttpBenchReport {
+    pub backend: String,
+    pub replicas: usize,
     pub durability: String,
     pub clients: usize,
     pub tells: usize,
@@ -82,12 +95,22 @@ pub struct HttpBenchReport {
 /// Runs the benchmark and prints a table and the JSON report.
 pub async fn run(args: HttpBenchArgs) -> anyhow::Result<()> {
     anyhow::ensure!(
-        args.tells > 0 && args.clients > 0 && args.asks > 0,
+        args.tells > 0 && args.clients > 0 && args.asks > 0 && args.replicas > 0,
         "counts must be positive"
     );
     let dir = std::env::temp_dir().join(format!("ubo-bench-{}", std::process::id()));
-    std::fs::create_dir_all(&dir)?;
-    let result = run_in(&args, &dir.join("bench.db")).await;
+    let location = match &args.db {
+        Some(location) => location.clone(),
+        None => {
+            std::fs::create_dir_all(&dir)?;
+            Location::Sqlite(dir.join("bench.db"))
+        }
+    };
+    anyhow::ensure!(
+        args.replicas == 1 || matches!(location, Location::Postgres(_)),
+        "SQLite is one server per database file: --replicas needs --db postgres://..."
+    );
+    let result = run_in(&args, &location).await;
     let _ = std::fs::remove_dir_all(&dir);
     let report = result?;
     print_table(&report);
@@ -99,33 +122,43 @@ pub async fn run(args: HttpBenchArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-async fn run_in(
-    args: &HttpBenchArgs,
-    db_path: &std::path::Path,
-) -> anyhow::Result<HttpBenchReport> {
-    let db = Db::open(db_path, args.durability.into()).await?;
-    let listener = TcpListener::bind("127.0.0.1:0").await?;
-    let base = format!("http://{}", listener.local_addr()?);
-    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(
-        axum::serve(listener, router(AppState::new(db.clone())))
-            .with_graceful_shutdown(async {
-                let _ = stopped.await;
-            })
-            .into_future(),
-    );
-    let client = Client::new(base)?;
-    let (tells_per_second, tell_latency) = bench_tells(args, &db, &client).await?;
-    let (round_trip, engine) = bench_asks(args, &client).await?;
+async fn run_in(args: &HttpBenchArgs, location: &Location) -> anyhow::Result<HttpBenchReport> {
+    let mut dbs = Vec::new();
+    let mut servers = Vec::new();
+    let mut clients = Vec::new();
+    for _ in 0..args.replicas {
+        let db = Db::open(location, args.durability.into()).await?;
+        let listener = TcpListener::bind("127.0.0.1:0").await?;
+        let base = format!("http://{}", listener.local_addr()?);
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let server = tokio::spawn(
+            axum::serve(listener, router(AppState::new(db.clone())))
+                .with_graceful_shutdown(async {
+                    let _ = stopped.await;
+                })
+                .into_future(),
+        );
+        clients.push(Client::new(base)?);
+        servers.push((stop, server));
+        dbs.push(db);
+    }
+    let (tells_per_second, tell_latency) = bench_tells(args, &dbs[0], &clients).await?;
+    let (round_trip, engine) = bench_asks(args, &clients).await?;
     let added: Vec<Duration> = round_trip
         .iter()
         .zip(&engine)
         .map(|(r, e)| r.saturating_sub(*e))
         .collect();
-    let _ = stop.send(());
-    server.await??;
-    db.close().await;
+    for (stop, server) in servers {
+        let _ = stop.send(());
+        server.await??;
+    }
+    for db in dbs {
+        db.close().await;
+    }
     Ok(HttpBenchReport {
+        backend: location.backend().to_owned(),
+        replicas: args.replicas,
         durability: format!("{:?}", args.durability).to_lowercase(),
         clients: args.clients,
         tells: args.tells,
@@ -181,9 +214,9 @@ fn point(i: usize, dims: usize) -> Vec<f64> {
 async fn bench_tells(
     args: &HttpBenchArgs,
     db: &Db,
-    client: &Client,
+    clients: &[Client],
 ) -> anyhow::Result<(f64, Vec<Duration>)> {
-    let study = client
+    let study = clients[0]
         .create_study(&study_request("bench-tell", 3, 20))
         .await?;
     let pending: Vec<AskedTrial> = (0..args.tells)
@@ -195,15 +228,17 @@ async fn bench_tells(
         .collect();
     let mut ids = Vec::with_capacity(args.tells);
     for chunk in pending.chunks(500) {
-        let stored = db.insert_asked(study.id, None, chunk, 3600, None).await?;
+        let lock = db.lock_study(study.id).await?;
+        let stored = db.insert_asked(lock, None, chunk, 3600, None).await?;
         ids.extend(stored.into_iter().map(|t| (t.id, objective(&t.point))));
     }
     let ids = Arc::new(ids);
     let next = Arc::new(std::sync::atomic::AtomicUsize::new(0));
     let start = Instant::now();
     let workers: Vec<_> = (0..args.clients)
-        .map(|_| {
-            let (client, ids, next) = (client.clone(), ids.clone(), next.clone());
+        .map(|w| {
+            let client = clients[w % clients.len()].clone();
+            let (ids, next) = (ids.clone(), next.clone());
             tokio::spawn(async move {
                 let mut latencies = Vec::new();
                 loop {
@@ -230,8 +265,9 @@ async fn bench_tells(
 
 async fn bench_asks(
     args: &HttpBenchArgs,
-    client: &Client,
+    clients: &[Client],
 ) -> anyhow::Result<(Vec<Duration>, Vec<Duration>)> {
+    let client = &clients[0];
     let study = client
         .create_study(&study_request("bench-ask", 3, 0))
         .await?;
@@ -248,6 +284,8 @@ async fn bench_asks(
     let mut round_trips = Vec::with_capacity(args.asks);
     let mut engine = Vec::with_capacity(args.asks);
     for i in 0..=args.asks {
+        // Round-robin: with two servers each ask finds its engine moved on by the other.
+        let client = &clients[i % clients.len()];
         let sent = Instant::now();
         let (asked, engine_time) = client
             .ask_timed(study.id, &wire::AskRequest::default())
@@ -268,7 +306,10 @@ async fn bench_asks(
 }
 
 fn print_table(r: &HttpBenchReport) {
-    println!("ubo bench http (loopback, durability {})", r.durability);
+    println!(
+        "ubo bench http (loopback, {} x{}, durability {})",
+        r.backend, r.replicas, r.durability
+    );
     println!(
         "{:<44} {:>10} {:>10} {:>10}",
         "measure", "median", "p95", "mean"

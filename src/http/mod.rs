@@ -14,7 +14,6 @@ pub mod openapi;
 mod paging;
 mod schema_bounds;
 
-use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -27,7 +26,7 @@ use tower_http::timeout::TimeoutLayer;
 use tower_http::trace::TraceLayer;
 
 use crate::app::{EngineLimits, Gate, StudyService};
-use crate::storage::{Db, Durability};
+use crate::storage::{Db, Durability, Location};
 
 pub use access::Access;
 use handlers::{model, ops, studies, tokens, trials};
@@ -135,8 +134,8 @@ pub fn router(state: AppState) -> Router {
 /// Where the server keeps its data and what bounds it.
 #[derive(Debug, Clone)]
 pub struct ServerConfig {
-    /// The SQLite database file, created if missing.
-    pub db: PathBuf,
+    /// The database: a SQLite file (created if missing) or a PostgreSQL URL.
+    pub db: Location,
     pub durability: Durability,
     /// Host names the server answers to besides the loopback ones (see [`Access`]).
     pub allowed_hosts: Vec<String>,
@@ -154,7 +153,7 @@ pub struct ServerConfig {
 }
 
 impl ServerConfig {
-    pub fn new(db: impl Into<PathBuf>) -> Self {
+    pub fn new(db: impl Into<Location>) -> Self {
         Self {
             db: db.into(),
             durability: Durability::default(),
@@ -170,7 +169,8 @@ impl ServerConfig {
 }
 
 /// How often expired leases are swept for the metrics (the ask path expires a study's leases
-/// itself, so correctness never waits for this).
+/// itself, so correctness never waits for this). Every replica on a shared database sweeps;
+/// a trial is expired once whoever gets there first (the others find it expired).
 const SWEEP_EVERY: Duration = Duration::from_secs(5);
 
 async fn sweep_leases(service: Arc<StudyService>) {
@@ -198,9 +198,10 @@ pub async fn serve(
             "the bootstrap token is not a ubo token (ubo_ and 43 characters of URL-safe base64)"
         );
         let hash = crate::tokens::hash(secret);
-        if db.token_by_hash(&hash).await?.is_none() {
-            db.create_token("bootstrap", crate::tokens::Scope::Admin, &hash)
-                .await?;
+        if db
+            .ensure_token("bootstrap", crate::tokens::Scope::Admin, &hash)
+            .await?
+        {
             tracing::info!("bootstrap token stored");
         }
     }
@@ -211,7 +212,7 @@ pub async fn serve(
              tell and delete every study. Make a token first (`ubo token create --scope admin \
              --db {}`), or give --bootstrap-token, or pass --dangerously-allow-anyone",
             listener.local_addr()?,
-            config.db.display()
+            config.db
         );
     }
     let limits = EngineLimits {

@@ -1,35 +1,145 @@
-//! SQLite persistence of studies and trials (sqlx).
+//! Persistence of studies, trials and tokens (sqlx), on SQLite or PostgreSQL.
 //!
-//! One database file in WAL mode. Writes go through a pool of a single connection, so write
-//! transactions of this process queue in order instead of failing with "database is locked";
-//! reads use a separate pool and see every committed write. Migrations in `migrations/` are
-//! embedded in the binary and applied by [`Db::open`].
+//! One seam, two backends: [`Db`] holds either a SQLite database or a PostgreSQL pool, and
+//! every operation is written once (in `studies.rs`, `trials.rs`, `tokens.rs`) as a body that
+//! [`with_backend!`] instantiates for each: the same `$N` SQL text, the same row structs. What
+//! differs between the two is small and named, in [`sqlite`] and [`postgres`]: the clock
+//! (`now!`, `lease_from_now!`), the list test `in_json_ids!`, and how a study is locked
+//! ([`StudyLock`]).
+//!
+//! - SQLite: one database file in WAL mode. Writes go through a pool of a single connection, so
+//!   write transactions of this process queue in order instead of failing with "database is
+//!   locked"; reads use a separate pool and see every committed write. One server per file:
+//!   a study's engine calls are serialised inside the process (the engine pool's slot lock),
+//!   so [`StudyLock`] holds nothing.
+//! - PostgreSQL: one pool; any number of servers on one database. [`StudyLock`] is a
+//!   transaction holding `pg_advisory_xact_lock(study_id)`, so the engine calls of a study
+//!   (read pending points, fit, store the suggestions and the chain) and every insert of its
+//!   trials run one at a time across all servers, and trial ids of a study commit in order.
+//!
+//! Every write that changes a study's trials or chain bumps `studies.version` in the same
+//! transaction; a server's cached engine compares it with the version it last read (see
+//! `app::engines`). Migrations are embedded: `migrations/sqlite/` and `migrations/postgres/`.
 
 mod points;
+pub(crate) mod postgres;
+pub(crate) mod sqlite;
 mod studies;
 mod tokens;
 mod trials;
 
-use std::path::Path;
-use std::str::FromStr;
-use std::time::Duration;
-
-use sqlx::SqlitePool;
-use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+use std::path::{Path, PathBuf};
 
 pub use studies::{NewStudy, StudyRecord};
 pub use tokens::TokenRecord;
 pub use trials::{AskedTrial, TellResult, TrialRecord};
 
+use crate::study::Id;
+
 /// How hard a commit works to survive crashes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Durability {
-    /// `synchronous = NORMAL`: a commit survives the process being killed (SIGKILL, panic, OOM);
-    /// the last commits before a power loss or kernel crash may roll back.
+    /// SQLite `synchronous = NORMAL`: a commit survives the process being killed (SIGKILL,
+    /// panic, OOM); the last commits before a power loss or kernel crash may roll back. On
+    /// PostgreSQL: the database server's own `synchronous_commit`.
     #[default]
     Process,
-    /// `synchronous = FULL`: every commit is fsynced; it also survives a power loss.
+    /// SQLite `synchronous = FULL`: every commit is fsynced; it also survives a power loss. On
+    /// PostgreSQL: `synchronous_commit = on` for the server's sessions.
     Power,
+}
+
+/// Where the data lives: a SQLite file, or a PostgreSQL database.
+#[derive(Clone, PartialEq, Eq)]
+pub enum Location {
+    Sqlite(PathBuf),
+    /// A `postgres://` or `postgresql://` URL.
+    Postgres(String),
+}
+
+impl Location {
+    /// `postgres://...` and `postgresql://...` name a PostgreSQL database; `sqlite:PATH`,
+    /// `sqlite://PATH` and anything else a SQLite file.
+    pub fn parse(text: &str) -> Self {
+        if text.starts_with("postgres://") || text.starts_with("postgresql://") {
+            return Self::Postgres(text.to_owned());
+        }
+        let path = text
+            .strip_prefix("sqlite://")
+            .or_else(|| text.strip_prefix("sqlite:"))
+            .unwrap_or(text);
+        Self::Sqlite(PathBuf::from(path))
+    }
+
+    /// The backend's name, for logs and reports.
+    pub fn backend(&self) -> &'static str {
+        match self {
+            Self::Sqlite(_) => "sqlite",
+            Self::Postgres(_) => "postgres",
+        }
+    }
+}
+
+impl std::str::FromStr for Location {
+    type Err = std::convert::Infallible;
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        Ok(Self::parse(s))
+    }
+}
+
+impl From<PathBuf> for Location {
+    fn from(path: PathBuf) -> Self {
+        Self::Sqlite(path)
+    }
+}
+
+impl From<&Path> for Location {
+    fn from(path: &Path) -> Self {
+        Self::Sqlite(path.to_owned())
+    }
+}
+
+impl From<&PathBuf> for Location {
+    fn from(path: &PathBuf) -> Self {
+        Self::Sqlite(path.clone())
+    }
+}
+
+impl From<&str> for Location {
+    fn from(text: &str) -> Self {
+        Self::parse(text)
+    }
+}
+
+impl From<String> for Location {
+    fn from(text: String) -> Self {
+        Self::parse(&text)
+    }
+}
+
+/// The location as it can be logged: a PostgreSQL URL without its password.
+impl std::fmt::Display for Location {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Sqlite(path) => write!(f, "{}", path.display()),
+            Self::Postgres(url) => {
+                let (scheme, rest) = url.split_once("://").unwrap_or(("postgres", url));
+                match rest.split_once('@') {
+                    Some((user, host)) if user.contains(':') => {
+                        let user = user.split_once(':').map_or(user, |(u, _)| u);
+                        write!(f, "{scheme}://{user}:***@{host}")
+                    }
+                    _ => write!(f, "{url}"),
+                }
+            }
+        }
+    }
+}
+
+impl std::fmt::Debug for Location {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}({self})", self.backend())
+    }
 }
 
 /// Why storage failed.
@@ -45,43 +155,104 @@ pub enum StorageError {
 
 pub type Result<T> = std::result::Result<T, StorageError>;
 
-/// The database: a read pool and a single-connection write pool on one SQLite file.
+/// The database, on one of the two backends.
 #[derive(Clone, Debug)]
 pub struct Db {
-    read: SqlitePool,
-    write: SqlitePool,
+    backend: Backend,
+}
+
+#[derive(Clone, Debug)]
+enum Backend {
+    Sqlite(sqlite::Pools),
+    Postgres(postgres::Pools),
+}
+
+/// Runs `$body` on the database `$db` with `$pools` bound to the backend's pools (fields
+/// `read` and `write`) and `$d` to the backend's dialect module (`sqlite` or `postgres`): one
+/// body, compiled once per backend, so the SQL text and the row handling are written once.
+macro_rules! with_backend {
+    ($db:expr, |$pools:ident, $d:ident| $body:expr) => {
+        match &$db.backend {
+            $crate::storage::Backend::Sqlite($pools) => {
+                #[allow(unused_imports)]
+                use $crate::storage::sqlite as $d;
+                $body
+            }
+            $crate::storage::Backend::Postgres($pools) => {
+                #[allow(unused_imports)]
+                use $crate::storage::postgres as $d;
+                $body
+            }
+        }
+    };
+}
+pub(crate) use with_backend;
+
+/// Bumps a study's version (see the module documentation); in the transaction of the write.
+const BUMP_VERSION: &str = "UPDATE studies SET version = version + 1 WHERE id = $1";
+
+/// A study held for one engine call: taken before the study's pending points are read, kept
+/// while the engine fits and suggests, and given back to [`Db::insert_asked`] or
+/// [`Db::save_chain`], which write under it and release it; dropping it releases it too.
+/// On PostgreSQL a transaction holding `pg_advisory_xact_lock(study_id)`; on SQLite nothing
+/// (one server per file, which serialises a study's engine calls itself).
+pub struct StudyLock {
+    study_id: Id,
+    held: Held,
+}
+
+enum Held {
+    Sqlite,
+    Postgres(sqlx::Transaction<'static, sqlx::Postgres>),
 }
 
 impl Db {
-    /// Opens (creating if missing) the database at `path` and applies the migrations.
-    pub async fn open(path: &Path, durability: Durability) -> Result<Self> {
-        let synchronous = match durability {
-            Durability::Process => SqliteSynchronous::Normal,
-            Durability::Power => SqliteSynchronous::Full,
+    /// Opens the database at `location` (a SQLite file is created if missing) and applies its
+    /// backend's migrations.
+    pub async fn open(location: &Location, durability: Durability) -> Result<Self> {
+        let backend = match location {
+            Location::Sqlite(path) => Backend::Sqlite(sqlite::Pools::open(path, durability).await?),
+            Location::Postgres(url) => {
+                Backend::Postgres(postgres::Pools::open(url, durability).await?)
+            }
         };
-        let options = SqliteConnectOptions::from_str("sqlite:")?
-            .filename(path)
-            .create_if_missing(true)
-            .journal_mode(SqliteJournalMode::Wal)
-            .synchronous(synchronous)
-            .foreign_keys(true)
-            .busy_timeout(Duration::from_secs(10));
-        let write = SqlitePoolOptions::new()
-            .max_connections(1)
-            .connect_with(options.clone())
-            .await?;
-        sqlx::migrate!("./migrations").run(&write).await?;
-        let read = SqlitePoolOptions::new()
-            .max_connections(4)
-            .connect_with(options.read_only(true))
-            .await?;
-        Ok(Self { read, write })
+        Ok(Self { backend })
     }
 
-    /// Closes both pools, checkpointing the write-ahead log.
+    /// The backend's name.
+    pub fn backend(&self) -> &'static str {
+        match self.backend {
+            Backend::Sqlite(_) => "sqlite",
+            Backend::Postgres(_) => "postgres",
+        }
+    }
+
+    /// Closes the pools (on SQLite, checkpointing the write-ahead log).
     pub async fn close(&self) {
-        self.read.close().await;
-        self.write.close().await;
+        with_backend!(self, |pools, d| {
+            pools.read.close().await;
+            pools.write.close().await;
+        })
+    }
+
+    /// Checks that the database answers.
+    pub async fn ping(&self) -> Result<()> {
+        with_backend!(self, |pools, d| {
+            sqlx::query("SELECT 1").execute(&pools.read).await?;
+        });
+        Ok(())
+    }
+
+    /// Holds the study `study_id` for one engine call (see [`StudyLock`]); waits while another
+    /// server holds it.
+    pub async fn lock_study(&self, study_id: Id) -> Result<StudyLock> {
+        let held = match &self.backend {
+            Backend::Sqlite(_) => Held::Sqlite,
+            Backend::Postgres(pools) => {
+                Held::Postgres(postgres::begin_locked(pools, study_id).await?)
+            }
+        };
+        Ok(StudyLock { study_id, held })
     }
 }
 
@@ -100,19 +271,12 @@ fn to_json<T: serde::Serialize>(value: &T) -> String {
     serde_json::to_string(value).expect("serialising plain data cannot fail")
 }
 
-impl Db {
-    /// Checks that the database answers.
-    pub async fn ping(&self) -> Result<()> {
-        sqlx::query("SELECT 1").execute(&self.read).await?;
-        Ok(())
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::study::outcome::PenaltyScale;
     use crate::study::settings::SigmaPointBounds;
+    use std::str::FromStr;
 
     /// A study stored before the engine stopped wasting trials keeps the behaviour it was
     /// created with: migration 0002 writes the settings that behaviour had.
@@ -126,16 +290,16 @@ mod tests {
         let name = "0001_studies_and_trials.sql";
         std::fs::copy(
             Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("migrations")
+                .join("migrations/sqlite")
                 .join(name),
             first.join(name),
         )
         .unwrap();
-        let options = SqliteConnectOptions::from_str("sqlite:")
+        let options = sqlx::sqlite::SqliteConnectOptions::from_str("sqlite:")
             .unwrap()
             .filename(&path)
             .create_if_missing(true);
-        let pool = SqlitePool::connect_with(options).await.unwrap();
+        let pool = sqlx::SqlitePool::connect_with(options).await.unwrap();
         sqlx::migrate::Migrator::new(first.as_path())
             .await
             .unwrap()
@@ -151,7 +315,9 @@ mod tests {
             .unwrap();
         pool.close().await;
 
-        let db = Db::open(&path, Durability::Process).await.unwrap();
+        let db = Db::open(&Location::Sqlite(path), Durability::Process)
+            .await
+            .unwrap();
         let study = db.study(1).await.unwrap().expect("the old study");
         let s = &study.settings;
         assert_eq!(s.sigma_points, SigmaPointBounds::Unclipped);

@@ -5,7 +5,7 @@ use crate::study::engine::ChainState;
 use crate::study::trial::{Id, TrialOrigin, TrialState};
 use crate::study::{EngineSettings, Parameter, Space};
 
-use super::{Db, Result, StorageError, from_json, to_json, unsigned};
+use super::{Db, Result, StorageError, StudyLock, from_json, to_json, unsigned, with_backend};
 
 /// A study to create; its space and settings are already validated.
 #[derive(Debug, Clone)]
@@ -31,6 +31,8 @@ pub struct StudyRecord {
     pub metadata: serde_json::Value,
     pub chain: Option<ChainState>,
     pub created_at: String,
+    /// Bumped by every write that changes the study's trials, chain or settings.
+    pub version: i64,
 }
 
 #[derive(sqlx::FromRow)]
@@ -44,13 +46,14 @@ struct StudyRow {
     metadata: String,
     chain: Option<String>,
     created_at: String,
+    version: i64,
 }
 
 /// The columns of [`StudyRow`] of studies `s`.
 macro_rules! study_columns {
     () => {
         "s.id, s.name, s.parameters, s.settings, s.budget, s.lease_seconds, s.metadata, s.chain, \
-         s.created_at"
+         s.created_at, s.version"
     };
 }
 
@@ -78,6 +81,7 @@ impl StudyRow {
                 .map(|c| from_json(c, "studies.chain"))
                 .transpose()?,
             created_at: self.created_at,
+            version: self.version,
         })
     }
 }
@@ -95,18 +99,20 @@ fn add_count(counts: &mut TrialCounts, state: &str, origin: &str, n: i64) -> Res
 impl Db {
     /// Stores a new study and returns it.
     pub async fn create_study(&self, study: &NewStudy) -> Result<StudyRecord> {
-        let id: i64 = sqlx::query_scalar(
-            "INSERT INTO studies (name, parameters, settings, budget, lease_seconds, metadata)
-             VALUES (?, ?, ?, ?, ?, ?) RETURNING id",
-        )
-        .bind(&study.name)
-        .bind(to_json(&study.space.parameters()))
-        .bind(to_json(&study.settings))
-        .bind(study.budget.map(|b| b as i64))
-        .bind(i64::from(study.lease_seconds))
-        .bind(to_json(&study.metadata))
-        .fetch_one(&self.write)
-        .await?;
+        let id: i64 = with_backend!(self, |pools, d| {
+            sqlx::query_scalar(
+                "INSERT INTO studies (name, parameters, settings, budget, lease_seconds, metadata)
+                 VALUES ($1, $2, $3, $4, $5, $6) RETURNING id",
+            )
+            .bind(&study.name)
+            .bind(to_json(&study.space.parameters()))
+            .bind(to_json(&study.settings))
+            .bind(study.budget.map(|b| b as i64))
+            .bind(i64::from(study.lease_seconds))
+            .bind(to_json(&study.metadata))
+            .fetch_one(&pools.write)
+            .await?
+        });
         self.study(id)
             .await?
             .ok_or_else(|| StorageError::Corrupt(format!("study {id} vanished after insert")))
@@ -114,26 +120,30 @@ impl Db {
 
     /// The study `id`, if it exists.
     pub async fn study(&self, id: Id) -> Result<Option<StudyRecord>> {
-        sqlx::query_as::<_, StudyRow>(concat!(
-            "SELECT ",
-            study_columns!(),
-            " FROM studies s WHERE s.id = ?"
-        ))
-        .bind(id)
-        .fetch_optional(&self.read)
-        .await?
-        .map(StudyRow::into_record)
-        .transpose()
+        let row: Option<StudyRow> = with_backend!(self, |pools, d| {
+            sqlx::query_as(concat!(
+                "SELECT ",
+                study_columns!(),
+                " FROM studies s WHERE s.id = $1"
+            ))
+            .bind(id)
+            .fetch_optional(&pools.read)
+            .await?
+        });
+        row.map(StudyRow::into_record).transpose()
     }
 
     /// How many trials the study `id` has, by state and origin.
     pub async fn counts(&self, id: Id) -> Result<TrialCounts> {
-        let rows: Vec<(String, String, i64)> = sqlx::query_as(
-            "SELECT state, origin, COUNT(*) FROM trials WHERE study_id = ? GROUP BY state, origin",
-        )
-        .bind(id)
-        .fetch_all(&self.read)
-        .await?;
+        let rows: Vec<(String, String, i64)> = with_backend!(self, |pools, d| {
+            sqlx::query_as(
+                "SELECT state, origin, COUNT(*) FROM trials WHERE study_id = $1
+                 GROUP BY state, origin",
+            )
+            .bind(id)
+            .fetch_all(&pools.read)
+            .await?
+        });
         let mut counts = TrialCounts::default();
         for (state, origin, n) in rows {
             add_count(&mut counts, &state, &origin, n)?;
@@ -148,30 +158,34 @@ impl Db {
         limit: u32,
         offset: u64,
     ) -> Result<(Vec<(StudyRecord, TrialCounts)>, u64)> {
-        let rows = sqlx::query_as::<_, StudyRow>(concat!(
-            "SELECT ",
-            study_columns!(),
-            " FROM studies s ORDER BY s.id LIMIT ? OFFSET ?"
-        ))
-        .bind(i64::from(limit))
-        .bind(offset as i64)
-        .fetch_all(&self.read)
-        .await?;
-        let (first, last) = match (rows.first(), rows.last()) {
-            (Some(f), Some(l)) => (f.id, l.id),
-            _ => (0, -1),
-        };
-        let counted: Vec<(i64, String, String, i64)> = sqlx::query_as(
-            "SELECT study_id, state, origin, COUNT(*) FROM trials
-             WHERE study_id BETWEEN ? AND ? GROUP BY study_id, state, origin",
-        )
-        .bind(first)
-        .bind(last)
-        .fetch_all(&self.read)
-        .await?;
-        let total: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM studies")
-            .fetch_one(&self.read)
-            .await?;
+        let (rows, counted, total): (Vec<StudyRow>, Vec<(i64, String, String, i64)>, i64) =
+            with_backend!(self, |pools, d| {
+                let rows: Vec<StudyRow> = sqlx::query_as(concat!(
+                    "SELECT ",
+                    study_columns!(),
+                    " FROM studies s ORDER BY s.id LIMIT $1 OFFSET $2"
+                ))
+                .bind(i64::from(limit))
+                .bind(offset as i64)
+                .fetch_all(&pools.read)
+                .await?;
+                let (first, last) = match (rows.first(), rows.last()) {
+                    (Some(f), Some(l)) => (f.id, l.id),
+                    _ => (0, -1),
+                };
+                let counted = sqlx::query_as(
+                    "SELECT study_id, state, origin, COUNT(*) FROM trials
+                     WHERE study_id BETWEEN $1 AND $2 GROUP BY study_id, state, origin",
+                )
+                .bind(first)
+                .bind(last)
+                .fetch_all(&pools.read)
+                .await?;
+                let total = sqlx::query_scalar("SELECT COUNT(*) FROM studies")
+                    .fetch_one(&pools.read)
+                    .await?;
+                (rows, counted, total)
+            });
         let mut studies = Vec::with_capacity(rows.len());
         for row in rows {
             let mut counts = TrialCounts::default();
@@ -183,22 +197,41 @@ impl Db {
         Ok((studies, unsigned(total, "count")?))
     }
 
-    /// Deletes a study and its trials; false when there was no such study.
+    /// Deletes a study and its trials; false when there was no such study. Waits for the
+    /// study's running engine call on any server (its [`super::StudyLock`]).
     pub async fn delete_study(&self, id: Id) -> Result<bool> {
-        let done = sqlx::query("DELETE FROM studies WHERE id = ?")
-            .bind(id)
-            .execute(&self.write)
-            .await?;
-        Ok(done.rows_affected() > 0)
+        let deleted = with_backend!(self, |pools, d| {
+            let mut tx = d::begin_locked(pools, id).await?;
+            let done = sqlx::query("DELETE FROM studies WHERE id = $1")
+                .bind(id)
+                .execute(&mut *tx)
+                .await?;
+            tx.commit().await?;
+            done.rows_affected()
+        });
+        Ok(deleted > 0)
     }
 
-    /// Saves the hyperparameter chain of a study after a fit.
-    pub async fn save_chain(&self, id: Id, chain: &ChainState) -> Result<()> {
-        sqlx::query("UPDATE studies SET chain = ? WHERE id = ?")
-            .bind(to_json(chain))
-            .bind(id)
-            .execute(&self.write)
-            .await?;
+    /// Saves the hyperparameter chain of a study after a fit, when it changed, and releases
+    /// the study's lock.
+    pub async fn save_chain(&self, lock: StudyLock, chain: Option<&ChainState>) -> Result<()> {
+        let Some(chain) = chain else {
+            return Ok(());
+        };
+        let id = lock.study_id;
+        with_backend!(self, |pools, d| {
+            let mut tx = d::writer(pools, lock).await?;
+            sqlx::query(SAVE_CHAIN)
+                .bind(to_json(chain))
+                .bind(id)
+                .execute(&mut *tx)
+                .await?;
+            tx.commit().await?;
+        });
         Ok(())
     }
 }
+
+/// Stores a study's chain, bumping its version.
+pub(super) const SAVE_CHAIN: &str =
+    "UPDATE studies SET chain = $1, version = version + 1 WHERE id = $2";

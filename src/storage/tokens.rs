@@ -3,7 +3,7 @@
 use crate::study::Id;
 use crate::tokens::Scope;
 
-use super::{Db, Result, StorageError};
+use super::{Db, Result, StorageError, with_backend};
 
 /// A stored token.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -37,62 +37,100 @@ impl TokenRow {
     }
 }
 
+/// The columns of a [`TokenRow`].
+macro_rules! token_columns {
+    () => {
+        "id, name, scope, created_at, revoked_at"
+    };
+}
+
 impl Db {
     /// Stores a token's hash under `name` with `scope`.
     pub async fn create_token(&self, name: &str, scope: Scope, hash: &str) -> Result<TokenRecord> {
-        let row = sqlx::query_as::<_, TokenRow>(
-            "INSERT INTO tokens (name, scope, hash) VALUES (?, ?, ?)
-             RETURNING id, name, scope, created_at, revoked_at",
-        )
-        .bind(name)
-        .bind(scope.as_str())
-        .bind(hash)
-        .fetch_one(&self.write)
-        .await?;
+        let row: TokenRow = with_backend!(self, |pools, d| {
+            sqlx::query_as(concat!(
+                "INSERT INTO tokens (name, scope, hash) VALUES ($1, $2, $3) RETURNING ",
+                token_columns!()
+            ))
+            .bind(name)
+            .bind(scope.as_str())
+            .bind(hash)
+            .fetch_one(&pools.write)
+            .await?
+        });
         row.into_record()
+    }
+
+    /// Stores a token's hash unless it is stored already (servers starting together with the
+    /// same bootstrap token store it once); true when this call stored it.
+    pub async fn ensure_token(&self, name: &str, scope: Scope, hash: &str) -> Result<bool> {
+        let done = with_backend!(self, |pools, d| {
+            sqlx::query(
+                "INSERT INTO tokens (name, scope, hash) VALUES ($1, $2, $3)
+                 ON CONFLICT (hash) DO NOTHING",
+            )
+            .bind(name)
+            .bind(scope.as_str())
+            .bind(hash)
+            .execute(&pools.write)
+            .await?
+            .rows_affected()
+        });
+        Ok(done > 0)
     }
 
     /// Every token, in creation order.
     pub async fn tokens(&self) -> Result<Vec<TokenRecord>> {
-        let rows = sqlx::query_as::<_, TokenRow>(
-            "SELECT id, name, scope, created_at, revoked_at FROM tokens ORDER BY id",
-        )
-        .fetch_all(&self.read)
-        .await?;
+        let rows: Vec<TokenRow> = with_backend!(self, |pools, d| {
+            sqlx::query_as(concat!(
+                "SELECT ",
+                token_columns!(),
+                " FROM tokens ORDER BY id"
+            ))
+            .fetch_all(&pools.read)
+            .await?
+        });
         rows.into_iter().map(TokenRow::into_record).collect()
     }
 
     /// The token with this hash, if any (revoked ones included).
     pub async fn token_by_hash(&self, hash: &str) -> Result<Option<TokenRecord>> {
-        sqlx::query_as::<_, TokenRow>(
-            "SELECT id, name, scope, created_at, revoked_at FROM tokens WHERE hash = ?",
-        )
-        .bind(hash)
-        .fetch_optional(&self.read)
-        .await?
-        .map(TokenRow::into_record)
-        .transpose()
+        let row: Option<TokenRow> = with_backend!(self, |pools, d| {
+            sqlx::query_as(concat!(
+                "SELECT ",
+                token_columns!(),
+                " FROM tokens WHERE hash = $1"
+            ))
+            .bind(hash)
+            .fetch_optional(&pools.read)
+            .await?
+        });
+        row.map(TokenRow::into_record).transpose()
     }
 
     /// Whether any token is not revoked.
     pub async fn active_tokens_exist(&self) -> Result<bool> {
-        let n: i64 =
+        let n: i64 = with_backend!(self, |pools, d| {
             sqlx::query_scalar("SELECT COUNT(*) FROM tokens WHERE revoked_at IS NULL LIMIT 1")
-                .fetch_one(&self.read)
-                .await?;
+                .fetch_one(&pools.read)
+                .await?
+        });
         Ok(n > 0)
     }
 
     /// Revokes the token `id`; the token as it is after, or none without such a token.
     pub async fn revoke_token(&self, id: Id) -> Result<Option<TokenRecord>> {
-        sqlx::query_as::<_, TokenRow>(
-            "UPDATE tokens SET revoked_at = COALESCE(revoked_at, strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
-             WHERE id = ? RETURNING id, name, scope, created_at, revoked_at",
-        )
-        .bind(id)
-        .fetch_optional(&self.write)
-        .await?
-        .map(TokenRow::into_record)
-        .transpose()
+        let row: Option<TokenRow> = with_backend!(self, |pools, d| {
+            sqlx::query_as(concat!(
+                "UPDATE tokens SET revoked_at = COALESCE(revoked_at, ",
+                d::now!(),
+                ") WHERE id = $1 RETURNING ",
+                token_columns!()
+            ))
+            .bind(id)
+            .fetch_optional(&pools.write)
+            .await?
+        });
+        row.map(TokenRow::into_record).transpose()
     }
 }

@@ -5,7 +5,10 @@ use crate::study::engine::ChainState;
 use crate::study::outcome::QualityRange;
 use crate::study::trial::{Id, TrialOrigin, TrialState};
 
-use super::{Db, Result, StorageError, points, to_json, unsigned};
+use super::studies::SAVE_CHAIN;
+use super::{
+    BUMP_VERSION, Db, Result, StorageError, StudyLock, points, to_json, unsigned, with_backend,
+};
 
 /// A stored trial. `point` is in the unit cube.
 #[derive(Debug, Clone, PartialEq)]
@@ -45,27 +48,13 @@ pub enum TellResult {
 
 /// `SELECT <trial columns> FROM trials` followed by the given clauses.
 macro_rules! select_trials {
-    ($($tail:literal),*) => {
+    ($($tail:tt)*) => {
         concat!(
             "SELECT id, study_id, state, origin, design_index, client_id, point, \
              outcome, quality, contacts, reason, created_at, finished_at, lease_expires_at \
              FROM trials ",
-            $($tail),*
+            $($tail)*
         )
-    };
-}
-
-/// The database clock's time now, as stored (RFC 3339, UTC, milliseconds).
-macro_rules! now {
-    () => {
-        "strftime('%Y-%m-%dT%H:%M:%fZ', 'now')"
-    };
-}
-
-/// The time a bound number of seconds from now, as stored.
-macro_rules! lease_from_now {
-    () => {
-        "strftime('%Y-%m-%dT%H:%M:%fZ', 'now', '+' || ? || ' seconds')"
     };
 }
 
@@ -112,8 +101,9 @@ impl<'a> OutcomeColumns<'a> {
             reason: None,
         };
         match outcome {
+            // SQLite reads a stored -0.0 back as 0.0 (REAL affinity); so do both backends.
             Outcome::Quality { value } => Self {
-                quality: Some(*value),
+                quality: Some(*value + 0.0),
                 ..none("quality")
             },
             Outcome::Collision { contacts } => Self {
@@ -187,44 +177,57 @@ fn records(rows: Vec<TrialRow>) -> Result<Vec<TrialRecord>> {
 
 impl Db {
     /// Stores the trials handed out by one ask, each leased for `lease_seconds` from now, and
-    /// the chain state of the fit that chose them, in one transaction.
+    /// the chain state of the fit that chose them, in one transaction: the one of `lock`, which
+    /// is released at its commit.
     pub async fn insert_asked(
         &self,
-        study_id: Id,
+        lock: StudyLock,
         client_id: Option<&str>,
         trials: &[AskedTrial],
         lease_seconds: u32,
         chain: Option<&ChainState>,
     ) -> Result<Vec<TrialRecord>> {
-        let mut tx = self.write.begin().await?;
-        let mut rows = Vec::with_capacity(trials.len());
-        for trial in trials {
-            let row = sqlx::query_as::<_, TrialRow>(concat!(
-                "INSERT INTO trials (study_id, state, origin, design_index, client_id, point,
-                                     lease_expires_at)
-                 VALUES (?, 'pending', ?, ?, ?, ?, ",
-                lease_from_now!(),
-                ")",
-                returning_trial!()
-            ))
-            .bind(study_id)
-            .bind(trial.origin.as_str())
-            .bind(trial.design_index.map(i64::from))
-            .bind(client_id)
-            .bind(points::encode(&trial.point))
-            .bind(lease_seconds)
-            .fetch_one(&mut *tx)
-            .await?;
-            rows.push(row);
-        }
-        if let Some(chain) = chain {
-            sqlx::query("UPDATE studies SET chain = ? WHERE id = ?")
-                .bind(to_json(chain))
+        let study_id = lock.study_id;
+        let rows: Vec<TrialRow> = with_backend!(self, |pools, d| {
+            let mut tx = d::writer(pools, lock).await?;
+            let mut rows = Vec::with_capacity(trials.len());
+            for trial in trials {
+                let row: TrialRow = sqlx::query_as(concat!(
+                    "INSERT INTO trials (study_id, state, origin, design_index, client_id, point,
+                                         lease_expires_at)
+                     VALUES ($1, 'pending', $2, $3, $4, $5, ",
+                    d::lease_from_now!("$6"),
+                    ")",
+                    returning_trial!()
+                ))
                 .bind(study_id)
-                .execute(&mut *tx)
+                .bind(trial.origin.as_str())
+                .bind(trial.design_index.map(i64::from))
+                .bind(client_id)
+                .bind(points::encode(&trial.point))
+                .bind(i64::from(lease_seconds))
+                .fetch_one(&mut *tx)
                 .await?;
-        }
-        tx.commit().await?;
+                rows.push(row);
+            }
+            match chain {
+                Some(chain) => {
+                    sqlx::query(SAVE_CHAIN)
+                        .bind(to_json(chain))
+                        .bind(study_id)
+                        .execute(&mut *tx)
+                        .await?
+                }
+                None => {
+                    sqlx::query(BUMP_VERSION)
+                        .bind(study_id)
+                        .execute(&mut *tx)
+                        .await?
+                }
+            };
+            tx.commit().await?;
+            rows
+        });
         records(rows)
     }
 
@@ -236,23 +239,33 @@ impl Db {
         outcome: &Outcome,
     ) -> Result<TrialRecord> {
         let columns = OutcomeColumns::of(outcome);
-        let row = sqlx::query_as::<_, TrialRow>(concat!(
-            "INSERT INTO trials (study_id, state, origin, point, outcome, quality, contacts, reason,
-                                 finished_at)
-             VALUES (?, ?, 'imported', ?, ?, ?, ?, ?, ",
-            now!(),
-            ")",
-            returning_trial!()
-        ))
-        .bind(study_id)
-        .bind(TrialState::of(outcome).as_str())
-        .bind(points::encode(point))
-        .bind(columns.kind)
-        .bind(columns.quality)
-        .bind(columns.contacts)
-        .bind(columns.reason)
-        .fetch_one(&self.write)
-        .await?;
+        let row: TrialRow = with_backend!(self, |pools, d| {
+            // Under the study's lock: the trials of a study commit in id order.
+            let mut tx = d::begin_locked(pools, study_id).await?;
+            let row = sqlx::query_as(concat!(
+                "INSERT INTO trials (study_id, state, origin, point, outcome, quality, contacts,
+                                     reason, finished_at)
+                 VALUES ($1, $2, 'imported', $3, $4, $5, $6, $7, ",
+                d::now!(),
+                ")",
+                returning_trial!()
+            ))
+            .bind(study_id)
+            .bind(TrialState::of(outcome).as_str())
+            .bind(points::encode(point))
+            .bind(columns.kind)
+            .bind(columns.quality)
+            .bind(columns.contacts)
+            .bind(columns.reason)
+            .fetch_one(&mut *tx)
+            .await?;
+            sqlx::query(BUMP_VERSION)
+                .bind(study_id)
+                .execute(&mut *tx)
+                .await?;
+            tx.commit().await?;
+            row
+        });
         row.into_record()
     }
 
@@ -260,23 +273,34 @@ impl Db {
     /// [`crate::study::lease`]); a finished trial is returned unchanged.
     pub async fn tell(&self, study_id: Id, trial_id: Id, outcome: &Outcome) -> Result<TellResult> {
         let columns = OutcomeColumns::of(outcome);
-        let told = sqlx::query_as::<_, TrialRow>(concat!(
-            "UPDATE trials SET state = ?, outcome = ?, quality = ?, contacts = ?, reason = ?,
-                 finished_at = ",
-            now!(),
-            ", lease_expires_at = NULL
-             WHERE id = ? AND study_id = ? AND state IN ('pending', 'expired')",
-            returning_trial!()
-        ))
-        .bind(TrialState::of(outcome).as_str())
-        .bind(columns.kind)
-        .bind(columns.quality)
-        .bind(columns.contacts)
-        .bind(columns.reason)
-        .bind(trial_id)
-        .bind(study_id)
-        .fetch_optional(&self.write)
-        .await?;
+        let told: Option<TrialRow> = with_backend!(self, |pools, d| {
+            let mut tx = pools.write.begin().await?;
+            let told: Option<TrialRow> = sqlx::query_as(concat!(
+                "UPDATE trials SET state = $1, outcome = $2, quality = $3, contacts = $4,
+                     reason = $5, finished_at = ",
+                d::now!(),
+                ", lease_expires_at = NULL
+                 WHERE id = $6 AND study_id = $7 AND state IN ('pending', 'expired')",
+                returning_trial!()
+            ))
+            .bind(TrialState::of(outcome).as_str())
+            .bind(columns.kind)
+            .bind(columns.quality)
+            .bind(columns.contacts)
+            .bind(columns.reason)
+            .bind(trial_id)
+            .bind(study_id)
+            .fetch_optional(&mut *tx)
+            .await?;
+            if told.is_some() {
+                sqlx::query(BUMP_VERSION)
+                    .bind(study_id)
+                    .execute(&mut *tx)
+                    .await?;
+            }
+            tx.commit().await?;
+            told
+        });
         if let Some(row) = told {
             return Ok(TellResult::Told(row.into_record()?));
         }
@@ -295,18 +319,20 @@ impl Db {
         trial_id: Id,
         lease_seconds: u32,
     ) -> Result<Option<(TrialRecord, bool)>> {
-        let row = sqlx::query_as::<_, TrialRow>(concat!(
-            "UPDATE trials SET lease_expires_at = ",
-            lease_from_now!(),
-            " WHERE id = ? AND study_id = ? AND state = 'pending' AND lease_expires_at > ",
-            now!(),
-            returning_trial!()
-        ))
-        .bind(lease_seconds)
-        .bind(trial_id)
-        .bind(study_id)
-        .fetch_optional(&self.write)
-        .await?;
+        let row: Option<TrialRow> = with_backend!(self, |pools, d| {
+            sqlx::query_as(concat!(
+                "UPDATE trials SET lease_expires_at = ",
+                d::lease_from_now!("$1"),
+                " WHERE id = $2 AND study_id = $3 AND state = 'pending' AND lease_expires_at > ",
+                d::now!(),
+                returning_trial!()
+            ))
+            .bind(i64::from(lease_seconds))
+            .bind(trial_id)
+            .bind(study_id)
+            .fetch_optional(&pools.write)
+            .await?
+        });
         if let Some(row) = row {
             return Ok(Some((row.into_record()?, true)));
         }
@@ -314,30 +340,40 @@ impl Db {
     }
 
     /// Expires the pending trials whose lease has run out, of one study or of all; returns how
-    /// many.
+    /// many. Servers sweeping at once expire each trial once (the second finds it expired).
     pub async fn expire_leases(&self, study_id: Option<Id>) -> Result<u64> {
-        let done = sqlx::query(concat!(
-            "UPDATE trials SET state = 'expired', finished_at = lease_expires_at
-             WHERE state = 'pending' AND lease_expires_at <= ",
-            now!(),
-            " AND (? IS NULL OR study_id = ?)"
-        ))
-        .bind(study_id)
-        .bind(study_id)
-        .execute(&self.write)
-        .await?;
-        Ok(done.rows_affected())
+        with_backend!(self, |pools, d| {
+            let mut tx = pools.write.begin().await?;
+            let mut studies: Vec<i64> = sqlx::query_scalar(concat!(
+                "UPDATE trials SET state = 'expired', finished_at = lease_expires_at
+                 WHERE state = 'pending' AND lease_expires_at <= ",
+                d::now!(),
+                " AND ($1 IS NULL OR study_id = $1) RETURNING study_id"
+            ))
+            .bind(study_id)
+            .fetch_all(&mut *tx)
+            .await?;
+            let expired = studies.len() as u64;
+            studies.sort_unstable();
+            studies.dedup();
+            for id in studies {
+                sqlx::query(BUMP_VERSION).bind(id).execute(&mut *tx).await?;
+            }
+            tx.commit().await?;
+            Ok(expired)
+        })
     }
 
     /// The trial `trial_id` of study `study_id`, if it exists.
     pub async fn trial(&self, study_id: Id, trial_id: Id) -> Result<Option<TrialRecord>> {
-        sqlx::query_as::<_, TrialRow>(select_trials!("WHERE id = ? AND study_id = ?"))
-            .bind(trial_id)
-            .bind(study_id)
-            .fetch_optional(&self.read)
-            .await?
-            .map(TrialRow::into_record)
-            .transpose()
+        let row: Option<TrialRow> = with_backend!(self, |pools, d| {
+            sqlx::query_as(select_trials!("WHERE id = $1 AND study_id = $2"))
+                .bind(trial_id)
+                .bind(study_id)
+                .fetch_optional(&pools.read)
+                .await?
+        });
+        row.map(TrialRow::into_record).transpose()
     }
 
     /// One page of a study's trials in trial order, optionally only those in `state`, and the
@@ -350,36 +386,39 @@ impl Db {
         offset: u64,
     ) -> Result<(Vec<TrialRecord>, u64)> {
         let state = state.map(TrialState::as_str);
-        let rows = sqlx::query_as::<_, TrialRow>(select_trials!(
-            "WHERE study_id = ? AND (? IS NULL OR state = ?) ORDER BY id LIMIT ? OFFSET ?"
-        ))
-        .bind(study_id)
-        .bind(state)
-        .bind(state)
-        .bind(i64::from(limit))
-        .bind(offset as i64)
-        .fetch_all(&self.read)
-        .await?;
-        let total: i64 = sqlx::query_scalar(
-            "SELECT COUNT(*) FROM trials WHERE study_id = ? AND (? IS NULL OR state = ?)",
-        )
-        .bind(study_id)
-        .bind(state)
-        .bind(state)
-        .fetch_one(&self.read)
-        .await?;
+        let (rows, total): (Vec<TrialRow>, i64) = with_backend!(self, |pools, d| {
+            let rows = sqlx::query_as(select_trials!(
+                "WHERE study_id = $1 AND ($2 IS NULL OR state = $2) ORDER BY id LIMIT $3 OFFSET $4"
+            ))
+            .bind(study_id)
+            .bind(state)
+            .bind(i64::from(limit))
+            .bind(offset as i64)
+            .fetch_all(&pools.read)
+            .await?;
+            let total = sqlx::query_scalar(
+                "SELECT COUNT(*) FROM trials WHERE study_id = $1 AND ($2 IS NULL OR state = $2)",
+            )
+            .bind(study_id)
+            .bind(state)
+            .fetch_one(&pools.read)
+            .await?;
+            (rows, total)
+        });
         Ok((records(rows)?, unsigned(total, "count")?))
     }
 
     /// The pending trials of one client of a study, in trial order.
     pub async fn client_pending(&self, study_id: Id, client_id: &str) -> Result<Vec<TrialRecord>> {
-        let rows = sqlx::query_as::<_, TrialRow>(select_trials!(
-            "WHERE study_id = ? AND client_id = ? AND state = 'pending' ORDER BY id"
-        ))
-        .bind(study_id)
-        .bind(client_id)
-        .fetch_all(&self.read)
-        .await?;
+        let rows: Vec<TrialRow> = with_backend!(self, |pools, d| {
+            sqlx::query_as(select_trials!(
+                "WHERE study_id = $1 AND client_id = $2 AND state = 'pending' ORDER BY id"
+            ))
+            .bind(study_id)
+            .bind(client_id)
+            .fetch_all(&pools.read)
+            .await?
+        });
         records(rows)
     }
 
@@ -392,35 +431,42 @@ impl Db {
         after: Id,
         watched: &[Id],
     ) -> Result<Vec<TrialRecord>> {
-        let rows = sqlx::query_as::<_, TrialRow>(select_trials!(
-            "WHERE study_id = ? AND (id > ? OR id IN (SELECT value FROM json_each(?))) ORDER BY id"
-        ))
-        .bind(study_id)
-        .bind(after)
-        .bind(to_json(&watched))
-        .fetch_all(&self.read)
-        .await?;
+        let rows: Vec<TrialRow> = with_backend!(self, |pools, d| {
+            sqlx::query_as(select_trials!(
+                "WHERE study_id = $1 AND (id > $2 OR ",
+                d::in_json_ids!("id", "$3"),
+                ") ORDER BY id"
+            ))
+            .bind(study_id)
+            .bind(after)
+            .bind(to_json(&watched))
+            .fetch_all(&pools.read)
+            .await?
+        });
         records(rows)
     }
 
     /// The lowest and highest quality told to a study: the scale of its collision penalty.
     pub async fn quality_range(&self, study_id: Id) -> Result<QualityRange> {
-        let (low, high): (Option<f64>, Option<f64>) = sqlx::query_as(
-            "SELECT MIN(quality), MAX(quality) FROM trials
-             WHERE study_id = ? AND state = 'completed' AND outcome = 'quality'",
-        )
-        .bind(study_id)
-        .fetch_one(&self.read)
-        .await?;
+        let (low, high): (Option<f64>, Option<f64>) = with_backend!(self, |pools, d| {
+            sqlx::query_as(
+                "SELECT MIN(quality), MAX(quality) FROM trials
+                 WHERE study_id = $1 AND state = 'completed' AND outcome = 'quality'",
+            )
+            .bind(study_id)
+            .fetch_one(&pools.read)
+            .await?
+        });
         Ok(QualityRange::of(low.into_iter().chain(high)))
     }
 
     /// The number of trials in each state, over all studies.
     pub async fn trials_by_state(&self) -> Result<Vec<(TrialState, u64)>> {
-        let rows: Vec<(String, i64)> =
+        let rows: Vec<(String, i64)> = with_backend!(self, |pools, d| {
             sqlx::query_as("SELECT state, COUNT(*) FROM trials GROUP BY state")
-                .fetch_all(&self.read)
-                .await?;
+                .fetch_all(&pools.read)
+                .await?
+        });
         rows.into_iter()
             .map(|(state, n)| {
                 let state = TrialState::parse(&state).ok_or_else(|| corrupt(state))?;

@@ -1,5 +1,8 @@
-//! A ubo server on a loopback port with a fresh SQLite file, reached through `ubo-client`.
-#![allow(dead_code)]
+//! A ubo server on a loopback port with a fresh database (a SQLite file, or a database on the
+//! tests' own PostgreSQL server), reached through `ubo-client`.
+#![allow(dead_code, unused_macros)]
+
+pub mod postgres;
 
 use serde::Serialize;
 use serde::de::DeserializeOwned;
@@ -8,6 +11,71 @@ use tokio::net::TcpListener;
 use ubo::http::ServerConfig;
 use ubo::wire::{AskResponse, Id, Problem, Study, Trial};
 use ubo_client::Client;
+
+/// The storage backend a test runs on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    Sqlite,
+    Postgres,
+}
+
+impl Backend {
+    /// Whether the backend can run here; when not, says so on stderr (the test then passes
+    /// without running, unless `UBO_TEST_REQUIRE_PG=1`).
+    pub fn available(self) -> bool {
+        match self {
+            Backend::Sqlite => true,
+            Backend::Postgres => match postgres::cluster() {
+                Ok(_) => true,
+                Err(why) => {
+                    assert!(
+                        std::env::var("UBO_TEST_REQUIRE_PG").as_deref() != Ok("1"),
+                        "UBO_TEST_REQUIRE_PG=1 but {why}"
+                    );
+                    eprintln!("skipping the PostgreSQL variant: {why}");
+                    false
+                }
+            },
+        }
+    }
+
+    /// A new empty database, as `--db` takes it: a file in `dir`, or a PostgreSQL URL.
+    pub async fn fresh_db(self, dir: &std::path::Path) -> String {
+        match self {
+            Backend::Sqlite => dir
+                .join("ubo.db")
+                .to_str()
+                .expect("a UTF-8 path")
+                .to_owned(),
+            Backend::Postgres => {
+                let cluster = postgres::cluster().expect("PostgreSQL (check available() first)");
+                postgres::fresh_database(cluster).await
+            }
+        }
+    }
+}
+
+/// Runs the test function `$name(backend: Backend)` on both backends, as the tests
+/// `$name::sqlite` and `$name::postgres`, each with the given test attribute.
+macro_rules! on_both_backends {
+    ($name:ident) => {
+        on_both_backends!($name, #[tokio::test]);
+    };
+    ($name:ident, #[$attr:meta]) => {
+        mod $name {
+            #[$attr]
+            async fn sqlite() {
+                super::$name($crate::common::Backend::Sqlite).await
+            }
+            #[$attr]
+            async fn postgres() {
+                if $crate::common::Backend::Postgres.available() {
+                    super::$name($crate::common::Backend::Postgres).await
+                }
+            }
+        }
+    };
+}
 
 pub struct TestServer {
     pub base: String,
@@ -19,13 +87,19 @@ pub struct TestServer {
 }
 
 impl TestServer {
-    /// Starts the server in-process on an ephemeral port.
+    /// Starts the server in-process on an ephemeral port, on a fresh SQLite file.
     pub async fn start() -> Self {
+        Self::start_on(Backend::Sqlite).await
+    }
+
+    /// Starts the server in-process on an ephemeral port, on a fresh database of `backend`.
+    pub async fn start_on(backend: Backend) -> Self {
         let dir = tempfile::tempdir().expect("temp dir");
+        let db = backend.fresh_db(dir.path()).await;
         let listener = TcpListener::bind("127.0.0.1:0").await.expect("bind");
         let base = format!("http://{}", listener.local_addr().unwrap());
         let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-        let config = ServerConfig::new(dir.path().join("ubo.db"));
+        let config = ServerConfig::new(db.as_str());
         let task = tokio::spawn(ubo::http::serve(listener, config, async {
             let _ = stopped.await;
         }));
@@ -115,8 +189,9 @@ pub struct Binary {
 }
 
 impl Binary {
-    /// Starts `ubo serve` on `db` with `args` added, and waits until it answers.
-    pub async fn start(db: &std::path::Path, args: &[&str]) -> Self {
+    /// Starts `ubo serve` on `db` (a SQLite path or a PostgreSQL URL) with `args` added, and
+    /// waits until it answers.
+    pub async fn start(db: impl AsRef<std::ffi::OsStr>, args: &[&str]) -> Self {
         let port = std::net::TcpListener::bind("127.0.0.1:0")
             .unwrap()
             .local_addr()

@@ -1,0 +1,97 @@
+//! The PostgreSQL backend: its pool, migrations, study lock and dialect (see the module above).
+
+use std::str::FromStr;
+use std::time::Duration;
+
+use sqlx::postgres::{PgConnectOptions, PgPool, PgPoolOptions};
+use sqlx::{Postgres, Transaction};
+
+use super::{Durability, Held, Result, StorageError, StudyLock};
+use crate::study::Id;
+
+/// Connections one server keeps at most. A study's engine call holds one (its lock's
+/// transaction) while the engine runs, and only one engine call per study runs in a server.
+pub const MAX_CONNECTIONS: u32 = 16;
+
+/// One pool, named twice so that the operations address it as the SQLite backend's pools.
+#[derive(Clone, Debug)]
+pub struct Pools {
+    pub read: PgPool,
+    pub write: PgPool,
+}
+
+impl Pools {
+    pub async fn open(url: &str, durability: Durability) -> Result<Self> {
+        let mut options = PgConnectOptions::from_str(url)?.application_name("ubo");
+        if durability == Durability::Power {
+            options = options.options([("synchronous_commit", "on")]);
+        }
+        let pool = PgPoolOptions::new()
+            .max_connections(MAX_CONNECTIONS)
+            .acquire_timeout(Duration::from_secs(30))
+            .connect_with(options)
+            .await?;
+        // The migrator holds a session advisory lock while it runs, so replicas starting
+        // together migrate once.
+        sqlx::migrate!("./migrations/postgres").run(&pool).await?;
+        Ok(Self {
+            read: pool.clone(),
+            write: pool,
+        })
+    }
+}
+
+/// A transaction holding `pg_advisory_xact_lock(study_id)`: writes to one study's trials that
+/// must not interleave (asks, imports, deletes) run one at a time across all servers.
+pub async fn begin_locked(pools: &Pools, study_id: Id) -> Result<Transaction<'static, Postgres>> {
+    let mut tx = pools.write.begin().await?;
+    sqlx::query("SELECT pg_advisory_xact_lock($1)")
+        .bind(study_id)
+        .execute(&mut *tx)
+        .await?;
+    Ok(tx)
+}
+
+/// The write transaction of the engine call `lock` was taken for: the one holding the lock.
+pub async fn writer(_pools: &Pools, lock: StudyLock) -> Result<Transaction<'static, Postgres>> {
+    match lock.held {
+        Held::Postgres(tx) => Ok(tx),
+        Held::Sqlite => Err(StorageError::Corrupt(
+            "a SQLite study lock given to PostgreSQL".into(),
+        )),
+    }
+}
+
+/// The database clock's time now, as stored (RFC 3339, UTC, milliseconds, as SQLite's
+/// strftime): the statement's start, like SQLite's 'now'.
+macro_rules! postgres_now {
+    () => {
+        "to_char(statement_timestamp() AT TIME ZONE 'UTC', 'YYYY-MM-DD\"T\"HH24:MI:SS.MS\"Z\"')"
+    };
+}
+pub(crate) use postgres_now as now;
+
+/// The time the bound number of seconds `$p` (a placeholder) from now, as stored.
+macro_rules! postgres_lease_from_now {
+    ($p:literal) => {
+        concat!(
+            "to_char((statement_timestamp() + ",
+            $p,
+            "::float8 * interval '1 second') AT TIME ZONE 'UTC', 'YYYY-MM-DD\"T\"HH24:MI:SS.MS\"Z\"')"
+        )
+    };
+}
+pub(crate) use postgres_lease_from_now as lease_from_now;
+
+/// `$column` is one of the ids of the JSON array bound to `$p`.
+macro_rules! postgres_in_json_ids {
+    ($column:literal, $p:literal) => {
+        concat!(
+            $column,
+            " IN (SELECT value::bigint FROM json_array_elements_text(",
+            $p,
+            "::json))"
+        )
+    };
+}
+pub(crate) use postgres_in_json_ids as in_json_ids;

@@ -1,0 +1,319 @@
+//! Two `ubo serve` processes (replicas) on one PostgreSQL database, 32 concurrent clients split
+//! across them asking and telling on one UBO study: no point handed out twice, no tell lost,
+//! every suggestion kept the separation rule from every point pending on either replica, and
+//! the study as both replicas show it is what the database holds, trial for trial. Then the
+//! same with one replica SIGKILLed in the middle: its clients retry against the other (asks
+//! with a client_id and tells are safe to repeat) and nothing told is lost.
+
+#[macro_use]
+mod common;
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use common::{Backend, Binary, scaled_distance};
+use serde_json::{Value, json};
+use ubo::wire::{AskRequest, AskResponse, Id, Outcome, Page, Trial, TrialState};
+use ubo_client::Client;
+
+const CLIENTS: usize = 32;
+const TRIALS_PER_CLIENT: usize = 3;
+const INITIAL_DESIGN: usize = 8;
+
+fn objective(x: &[f64]) -> f64 {
+    -((x[0] - 0.3).powi(2) + (x[1] - 0.6).powi(2))
+}
+
+/// Points held by the clients: in here from the ask's answer until just before the tell, so a
+/// point in here is certainly pending in the database.
+type Held = Arc<Mutex<Vec<(Id, Vec<f64>)>>>;
+
+/// The replicas' clients; a client whose replica stopped answering moves to the next one.
+struct Replicas {
+    clients: Vec<Client>,
+    /// Replicas known dead.
+    dead: Mutex<Vec<bool>>,
+}
+
+impl Replicas {
+    /// Calls `call` on replica `preferred`, or on the next live one after a transport error
+    /// (a killed replica): the call must be safe to repeat.
+    async fn call<T, F, Fut>(&self, preferred: usize, call: F) -> T
+    where
+        F: Fn(Client) -> Fut,
+        Fut: std::future::Future<Output = ubo_client::Result<T>>,
+    {
+        let n = self.clients.len();
+        let mut at = preferred;
+        for _ in 0..4 * n {
+            if self.dead.lock().unwrap()[at] {
+                at = (at + 1) % n;
+                continue;
+            }
+            match call(self.clients[at].clone()).await {
+                Ok(value) => return value,
+                Err(e) if e.status().is_none() => {
+                    // No HTTP answer: the replica is gone. Retry on the next one.
+                    self.dead.lock().unwrap()[at] = true;
+                    at = (at + 1) % n;
+                }
+                Err(e) => panic!("replica {at}: {e}"),
+            }
+        }
+        panic!("no replica answered");
+    }
+}
+
+/// Runs the clients to the end; the `kill_after`-th tell triggers `on_kill` once.
+async fn run_clients(
+    replicas: Arc<Replicas>,
+    study: Id,
+    kill_after: Option<(usize, tokio::sync::oneshot::Sender<()>)>,
+) -> Vec<(Id, f64)> {
+    let held: Held = Arc::default();
+    let told: Arc<Mutex<Vec<(Id, f64)>>> = Arc::default();
+    let tells = Arc::new(AtomicUsize::new(0));
+    let (kill_at, kill) = match kill_after {
+        Some((at, kill)) => (at, Some(kill)),
+        None => (usize::MAX, None),
+    };
+    let kill = Arc::new(Mutex::new(kill));
+    let clients: Vec<_> = (0..CLIENTS)
+        .map(|c| {
+            let (replicas, held, told) = (replicas.clone(), held.clone(), told.clone());
+            let (tells, kill) = (tells.clone(), kill.clone());
+            tokio::spawn(async move {
+                let replica = c % replicas.clients.len();
+                let client_id = format!("client-{c}");
+                for k in 0..TRIALS_PER_CLIENT {
+                    let request = AskRequest {
+                        client_id: Some(client_id.clone()),
+                        ..AskRequest::default()
+                    };
+                    let asked: AskResponse = replicas
+                        .call(replica, |client| {
+                            let request = request.clone();
+                            async move { client.ask(study, &request).await }
+                        })
+                        .await;
+                    let trial = asked.trials[0].clone();
+                    {
+                        let mut held = held.lock().unwrap();
+                        for (other, x) in held.iter().filter(|(id, _)| *id != trial.id) {
+                            let d = scaled_distance(&trial.unit, x);
+                            assert!(
+                                d >= 1.0,
+                                "trial {} within {d:.3} separations of pending trial {other}",
+                                trial.id
+                            );
+                        }
+                        if !held.iter().any(|(id, _)| *id == trial.id) {
+                            held.push((trial.id, trial.unit.clone()));
+                        }
+                    }
+                    // The robot grasps for a moment.
+                    tokio::time::sleep(Duration::from_millis(5 + 7 * ((c + k) % 4) as u64)).await;
+                    held.lock().unwrap().retain(|(id, _)| *id != trial.id);
+                    let value = objective(&trial.unit);
+                    let done: Trial = replicas
+                        .call(replica, |client| async move {
+                            client
+                                .tell(study, trial.id, Outcome::Quality { value })
+                                .await
+                        })
+                        .await;
+                    assert_eq!(done.state, TrialState::Completed);
+                    told.lock().unwrap().push((trial.id, value));
+                    if tells.fetch_add(1, Ordering::SeqCst) + 1 == kill_at
+                        && let Some(kill) = kill.lock().unwrap().take()
+                    {
+                        let _ = kill.send(());
+                    }
+                }
+            })
+        })
+        .collect();
+    for client in clients {
+        client.await.unwrap();
+    }
+    Arc::try_unwrap(told).unwrap().into_inner().unwrap()
+}
+
+/// The study's trials as the database holds them: (id, state, point).
+async fn stored_trials(db: &str, study: Id) -> Vec<(Id, String, Vec<f64>)> {
+    let pool = sqlx::PgPool::connect(db).await.unwrap();
+    let rows: Vec<(i64, String, Vec<u8>)> =
+        sqlx::query_as("SELECT id, state, point FROM trials WHERE study_id = $1 ORDER BY id")
+            .bind(study)
+            .fetch_all(&pool)
+            .await
+            .unwrap();
+    pool.close().await;
+    rows.into_iter()
+        .map(|(id, state, blob)| {
+            let point = blob
+                .chunks_exact(8)
+                .map(|b| f64::from_le_bytes(b.try_into().unwrap()))
+                .collect();
+            (id, state, point)
+        })
+        .collect()
+}
+
+fn study_body() -> Value {
+    json!({
+        "name": "replicated robots",
+        "parameters": [{"name": "a", "low": 0, "high": 1}, {"name": "b", "low": 0, "high": 1}],
+        "strategy": "ubo",
+        "initial_design": INITIAL_DESIGN,
+        // A short MCMC chain: every replica must continue the chain the other saved.
+        "hyperparameters": {"mode": "mcmc", "particles": 3, "burn_in": 10, "sweeps": 1},
+        "seed": 5
+    })
+}
+
+/// What every run must end with: every trial told once with its own value, separated, and
+/// the same on every live replica as in the database.
+async fn check_final(live: &[&Client], db: &str, study: Id, told: &[(Id, f64)]) {
+    let total = CLIENTS * TRIALS_PER_CLIENT;
+    assert_eq!(told.len(), total, "every client told all its trials");
+    let mut ids: Vec<Id> = told.iter().map(|(id, _)| *id).collect();
+    ids.sort_unstable();
+    ids.dedup();
+    assert_eq!(ids.len(), total, "no trial was handed out twice");
+    let path = format!("/v1/studies/{study}/trials?limit=1000");
+    let shown: Page<Trial> = live[0].get(&path).await.unwrap();
+    for other in &live[1..] {
+        let theirs: Value = other.get(&path).await.unwrap();
+        let ours: Value = live[0].get(&path).await.unwrap();
+        assert_eq!(
+            theirs, ours,
+            "both replicas show the same trials, bit for bit"
+        );
+    }
+    let trials = shown.items;
+    assert_eq!(trials.len(), total);
+    for (id, value) in told {
+        let t = trials.iter().find(|t| t.id == *id).expect("a told trial");
+        assert_eq!(t.state, TrialState::Completed, "trial {id}");
+        assert_eq!(t.target, Some(*value), "trial {id} has its own tell");
+    }
+    let stored = stored_trials(db, study).await;
+    assert_eq!(
+        stored.len(),
+        trials.len(),
+        "the API shows what the database holds"
+    );
+    for ((id, state, point), t) in stored.iter().zip(&trials) {
+        assert_eq!((*id, state.as_str()), (t.id, "completed"));
+        let same_bits = point
+            .iter()
+            .zip(&t.unit)
+            .all(|(a, b)| a.to_bits() == b.to_bits());
+        assert!(same_bits && point.len() == t.unit.len(), "trial {id}");
+    }
+    for (i, t) in trials.iter().enumerate() {
+        for (j, u) in trials[..i].iter().enumerate() {
+            assert!(
+                t.unit != u.unit,
+                "trials {} and {} share a point",
+                t.id,
+                u.id
+            );
+            if i >= INITIAL_DESIGN && j < i {
+                let d = scaled_distance(&t.unit, &u.unit);
+                assert!(
+                    d >= 1.0,
+                    "trial {} within {d:.3} separations of {}",
+                    t.id,
+                    u.id
+                );
+            }
+        }
+    }
+    let design: Vec<u32> = trials.iter().filter_map(|t| t.design_index).collect();
+    assert_eq!(design, (0..INITIAL_DESIGN as u32).collect::<Vec<_>>());
+    for client in live {
+        let study = client.study(study).await.unwrap();
+        let p = study.progress;
+        assert_eq!(
+            (p.completed, p.pending, p.asked, p.total),
+            (total as u64, 0, total as u64, total as u64)
+        );
+    }
+}
+
+async fn replicas_on(db: &str) -> (Vec<Binary>, Arc<Replicas>) {
+    let servers = vec![Binary::start(db, &[]).await, Binary::start(db, &[]).await];
+    let replicas = Arc::new(Replicas {
+        clients: servers.iter().map(|s| s.client.clone()).collect(),
+        dead: Mutex::new(vec![false; servers.len()]),
+    });
+    (servers, replicas)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_replicas_serve_one_study_as_one_server() {
+    if !Backend::Postgres.available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let db = Backend::Postgres.fresh_db(dir.path()).await;
+    let (servers, replicas) = replicas_on(&db).await;
+    let study: ubo::wire::Study = servers[0].post("/v1/studies", study_body()).await;
+    let told = run_clients(replicas.clone(), study.id, None).await;
+    let live: Vec<&Client> = replicas.clients.iter().collect();
+    check_final(&live, &db, study.id, &told).await;
+    // Each replica's engine catches up with the chain the other saved: both give the same best.
+    let best = |client: &Client| {
+        let client = client.clone();
+        async move {
+            client
+                .get::<Value>(&format!("/v1/studies/{}/best", study.id))
+                .await
+                .unwrap()
+        }
+    };
+    let first = best(live[0]).await;
+    let second = best(live[1]).await;
+    assert_eq!(first, second);
+    assert_eq!(first["observations"], json!(CLIENTS * TRIALS_PER_CLIENT));
+    // A tell repeated on the other replica is the same answer; a different one is a conflict.
+    let t = &told[0];
+    let again = replicas.clients[1]
+        .tell(study.id, t.0, Outcome::Quality { value: t.1 })
+        .await
+        .unwrap();
+    assert_eq!(again.target, Some(t.1));
+    let conflict = replicas.clients[1]
+        .tell(study.id, t.0, Outcome::Quality { value: t.1 + 1.0 })
+        .await
+        .unwrap_err();
+    assert_eq!(conflict.status(), Some(409));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_killed_replica_loses_nothing_and_the_other_serves_on() {
+    if !Backend::Postgres.available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let db = Backend::Postgres.fresh_db(dir.path()).await;
+    let (mut servers, replicas) = replicas_on(&db).await;
+    let study: ubo::wire::Study = servers[0].post("/v1/studies", study_body()).await;
+    let victim = servers.pop().unwrap();
+    let (kill, killed) = tokio::sync::oneshot::channel();
+    let killer = tokio::spawn(async move {
+        if killed.await.is_ok() {
+            victim.kill();
+        }
+    });
+    let told = run_clients(replicas.clone(), study.id, Some((CLIENTS, kill))).await;
+    killer.await.unwrap();
+    assert!(
+        replicas.dead.lock().unwrap()[1],
+        "clients of the killed replica noticed and moved"
+    );
+    check_final(&[&replicas.clients[0]], &db, study.id, &told).await;
+}
