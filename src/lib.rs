@@ -5,7 +5,7 @@
 //!   their maximiser. Pure and synchronous.
 //! - [`study`]: the study rules: search spaces, trials, outcomes, the budget, settings, and the
 //!   engine that turns a study's data into suggestions.
-//! - [`storage`]: SQLite persistence (sqlx).
+//! - [`storage`]: persistence on SQLite or PostgreSQL (sqlx), behind one seam.
 //! - [`app`]: the application service (ask, tell, engines, observation logs) over storage.
 //! - [`http`]: the REST API, on the public [`wire`] types; [`tokens`]: API tokens and their
 //!   scopes; [`bench`]: the benchmarks.

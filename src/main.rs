@@ -37,8 +37,10 @@ enum Command {
         /// any number of servers may share it).
         #[arg(long, env = "UBO_DB", default_value = "./ubo.db")]
         db: Location,
-        /// `process`: a told result survives the server being killed (SQLite synchronous=NORMAL);
-        /// `power`: it also survives a power loss (synchronous=FULL, an fsync per commit).
+        /// `process`: a told result survives the server being killed (SQLite synchronous=NORMAL;
+        /// on PostgreSQL the database server's synchronous_commit); `power`: it also survives a
+        /// power loss (SQLite synchronous=FULL, an fsync per commit; PostgreSQL
+        /// synchronous_commit=on).
         #[arg(long, env = "UBO_DURABILITY", value_enum, default_value_t = DurabilityArg::Process)]
         durability: DurabilityArg,
         #[command(flatten)]

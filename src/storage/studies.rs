@@ -86,6 +86,9 @@ impl StudyRow {
     }
 }
 
+/// One (study, state, origin, count) group of trials.
+type CountRow = (i64, String, String, i64);
+
 /// Adds a stored (state, origin, count) group to `counts`.
 fn add_count(counts: &mut TrialCounts, state: &str, origin: &str, n: i64) -> Result<()> {
     let state = TrialState::parse(state)
@@ -158,7 +161,7 @@ impl Db {
         limit: u32,
         offset: u64,
     ) -> Result<(Vec<(StudyRecord, TrialCounts)>, u64)> {
-        let (rows, counted, total): (Vec<StudyRow>, Vec<(i64, String, String, i64)>, i64) =
+        let (rows, counted, total): (Vec<StudyRow>, Vec<CountRow>, i64) =
             with_backend!(self, |pools, d| {
                 let rows: Vec<StudyRow> = sqlx::query_as(concat!(
                     "SELECT ",
