@@ -57,3 +57,16 @@ CREATE TABLE tokens (
                 DEFAULT to_char(statement_timestamp() AT TIME ZONE 'UTC', 'YYYY-MM-DD"T"HH24:MI:SS.MS"Z"'),
     revoked_at  TEXT    COLLATE "C"
 );
+
+-- Every change to a study's trials (a new trial, a state change: tell, expiry) bumps the
+-- study's version in the statement that makes it, whoever writes (a saved chain bumps it too,
+-- in its UPDATE).
+CREATE FUNCTION bump_study_version() RETURNS trigger LANGUAGE plpgsql AS $$
+BEGIN
+    UPDATE studies SET version = version + 1 WHERE id = NEW.study_id;
+    RETURN NULL;
+END
+$$;
+
+CREATE TRIGGER trials_bump_version AFTER INSERT OR UPDATE OF state ON trials
+    FOR EACH ROW EXECUTE FUNCTION bump_study_version();

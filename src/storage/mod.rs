@@ -17,9 +17,9 @@
 //!   (read pending points, fit, store the suggestions and the chain) and every insert of its
 //!   trials run one at a time across all servers, and trial ids of a study commit in order.
 //!
-//! Every write that changes a study's trials or chain bumps `studies.version` in the same
-//! transaction; a server's cached engine compares it with the version it last read (see
-//! `app::engines`). Migrations are embedded: `migrations/sqlite/` and `migrations/postgres/`.
+//! Every write that changes a study's trials (triggers on `trials`: a new trial, a state
+//! change) or its chain bumps `studies.version` in the same statement; a server's cached engine
+//! compares it with the version it last read (see `app::engines`). Migrations are embedded: `migrations/sqlite/` and `migrations/postgres/`.
 
 mod points;
 pub(crate) mod postgres;
@@ -187,9 +187,6 @@ macro_rules! with_backend {
     };
 }
 pub(crate) use with_backend;
-
-/// Bumps a study's version (see the module documentation); in the transaction of the write.
-const BUMP_VERSION: &str = "UPDATE studies SET version = version + 1 WHERE id = $1";
 
 /// A study held for one engine call: taken before the study's pending points are read, kept
 /// while the engine fits and suggests, and given back to [`Db::insert_asked`] or

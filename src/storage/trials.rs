@@ -6,9 +6,7 @@ use crate::study::outcome::QualityRange;
 use crate::study::trial::{Id, TrialOrigin, TrialState};
 
 use super::studies::SAVE_CHAIN;
-use super::{
-    BUMP_VERSION, Db, Result, StorageError, StudyLock, points, to_json, unsigned, with_backend,
-};
+use super::{Db, Result, StorageError, StudyLock, points, to_json, unsigned, with_backend};
 
 /// A stored trial. `point` is in the unit cube.
 #[derive(Debug, Clone, PartialEq)]
@@ -210,21 +208,13 @@ impl Db {
                 .await?;
                 rows.push(row);
             }
-            match chain {
-                Some(chain) => {
-                    sqlx::query(SAVE_CHAIN)
-                        .bind(to_json(chain))
-                        .bind(study_id)
-                        .execute(&mut *tx)
-                        .await?
-                }
-                None => {
-                    sqlx::query(BUMP_VERSION)
-                        .bind(study_id)
-                        .execute(&mut *tx)
-                        .await?
-                }
-            };
+            if let Some(chain) = chain {
+                sqlx::query(SAVE_CHAIN)
+                    .bind(to_json(chain))
+                    .bind(study_id)
+                    .execute(&mut *tx)
+                    .await?;
+            }
             tx.commit().await?;
             rows
         });
@@ -259,10 +249,6 @@ impl Db {
             .bind(columns.reason)
             .fetch_one(&mut *tx)
             .await?;
-            sqlx::query(BUMP_VERSION)
-                .bind(study_id)
-                .execute(&mut *tx)
-                .await?;
             tx.commit().await?;
             row
         });
@@ -274,8 +260,7 @@ impl Db {
     pub async fn tell(&self, study_id: Id, trial_id: Id, outcome: &Outcome) -> Result<TellResult> {
         let columns = OutcomeColumns::of(outcome);
         let told: Option<TrialRow> = with_backend!(self, |pools, d| {
-            let mut tx = pools.write.begin().await?;
-            let told: Option<TrialRow> = sqlx::query_as(concat!(
+            sqlx::query_as(concat!(
                 "UPDATE trials SET state = $1, outcome = $2, quality = $3, contacts = $4,
                      reason = $5, finished_at = ",
                 d::now!(),
@@ -290,16 +275,8 @@ impl Db {
             .bind(columns.reason)
             .bind(trial_id)
             .bind(study_id)
-            .fetch_optional(&mut *tx)
-            .await?;
-            if told.is_some() {
-                sqlx::query(BUMP_VERSION)
-                    .bind(study_id)
-                    .execute(&mut *tx)
-                    .await?;
-            }
-            tx.commit().await?;
-            told
+            .fetch_optional(&pools.write)
+            .await?
         });
         if let Some(row) = told {
             return Ok(TellResult::Told(row.into_record()?));
@@ -342,26 +319,19 @@ impl Db {
     /// Expires the pending trials whose lease has run out, of one study or of all; returns how
     /// many. Servers sweeping at once expire each trial once (the second finds it expired).
     pub async fn expire_leases(&self, study_id: Option<Id>) -> Result<u64> {
-        with_backend!(self, |pools, d| {
-            let mut tx = pools.write.begin().await?;
-            let mut studies: Vec<i64> = sqlx::query_scalar(concat!(
+        let done = with_backend!(self, |pools, d| {
+            sqlx::query(concat!(
                 "UPDATE trials SET state = 'expired', finished_at = lease_expires_at
                  WHERE state = 'pending' AND lease_expires_at <= ",
                 d::now!(),
-                " AND ($1 IS NULL OR study_id = $1) RETURNING study_id"
+                " AND ($1 IS NULL OR study_id = $1)"
             ))
             .bind(study_id)
-            .fetch_all(&mut *tx)
-            .await?;
-            let expired = studies.len() as u64;
-            studies.sort_unstable();
-            studies.dedup();
-            for id in studies {
-                sqlx::query(BUMP_VERSION).bind(id).execute(&mut *tx).await?;
-            }
-            tx.commit().await?;
-            Ok(expired)
-        })
+            .execute(&pools.write)
+            .await?
+            .rows_affected()
+        });
+        Ok(done)
     }
 
     /// The trial `trial_id` of study `study_id`, if it exists.
