@@ -5,7 +5,7 @@
 SYSTEM_PACKAGES := libclang-dev pkg-config libfontconfig1-dev fonts-dejavu-core python3-venv
 CARGO ?= cargo
 
-.PHONY: setup demo experiment serve test check
+.PHONY: setup test-setup demo experiment serve test check
 
 setup:
 	@missing=""; \
@@ -36,9 +36,21 @@ experiment: setup
 serve: setup
 	$(CARGO) run --release --bin ubo -- serve
 
-# The Rust suite (it builds target/debug/ubo), then the Python client's tests against that
-# binary in a virtual environment (target/python-venv).
-test: setup
+# What only the tests need: PostgreSQL's server binaries (the tests start their own server).
+test-setup:
+	@if ! command -v initdb >/dev/null && ! ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1; then \
+	  if [ "$$(id -u)" = 0 ]; then \
+	    echo "setup: installing postgresql (for the PostgreSQL backend's tests)"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql; \
+	  else \
+	    echo "setup: PostgreSQL not found; its tests will be skipped (sudo apt-get install -y postgresql)"; \
+	  fi; \
+	fi
+
+# The Rust suite (it builds target/debug/ubo; the PostgreSQL variants of the HTTP tests on a
+# throwaway server), then the Python client's tests against that binary in a virtual
+# environment (target/python-venv).
+test: setup test-setup
 	$(CARGO) test --workspace
 	bash clients/python/run-tests.sh
 

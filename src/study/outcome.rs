@@ -119,6 +119,9 @@ pub enum OutcomeError {
     Quality(f64),
     #[error("a failure reason must be at most {max} bytes, got {got}", max = super::text::MAX_TEXT)]
     Reason { got: usize },
+    /// A NUL character: no text column of PostgreSQL can store one, so neither backend takes it.
+    #[error("a failure reason must not contain a NUL character (U+0000)")]
+    ReasonNul,
 }
 
 impl OutcomeError {
@@ -126,14 +129,14 @@ impl OutcomeError {
     pub fn pointer(&self) -> &'static str {
         match self {
             OutcomeError::Quality(_) => "/value",
-            OutcomeError::Reason { .. } => "/reason",
+            OutcomeError::Reason { .. } | OutcomeError::ReasonNul => "/reason",
         }
     }
 }
 
 impl Outcome {
     /// The outcome, if the model and storage can take it: a quality finite and within
-    /// [`MAX_QUALITY`], a failure reason of bounded length.
+    /// [`MAX_QUALITY`], a failure reason of bounded length without NUL characters.
     pub fn checked(self) -> Result<Self, OutcomeError> {
         match &self {
             Outcome::Quality { value } if value.is_nan() || value.abs() > MAX_QUALITY => {
@@ -142,6 +145,7 @@ impl Outcome {
             Outcome::Failed { reason } if reason.len() > super::text::MAX_TEXT => {
                 Err(OutcomeError::Reason { got: reason.len() })
             }
+            Outcome::Failed { reason } if reason.contains('\0') => Err(OutcomeError::ReasonNul),
             _ => Ok(self),
         }
     }
