@@ -474,8 +474,13 @@ impl StudyService {
     }
 
     /// `trial` with its target under the qualities the study has seen.
+    /// A trial as the API shows it. Only a collision's target depends on the qualities the
+    /// study has seen (the penalty's scale), so only then are they read.
     async fn view(&self, study: &StudyRecord, trial: TrialRecord) -> Result<TrialView, AppError> {
-        let qualities = self.db.quality_range(study.id).await?;
+        let qualities = match trial.outcome {
+            Some(Outcome::Collision { .. }) => self.db.quality_range(study.id).await?,
+            _ => QualityRange::default(),
+        };
         Ok(view_with(study, &qualities, trial))
     }
 
