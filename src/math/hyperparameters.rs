@@ -156,19 +156,40 @@ pub fn advance_chains(
     }
 }
 
-/// Slice-sampling sweeps of the MAP search from the prior mean, and from the previous mode
-/// (one observation fewer, so the new mode is near it: the sweeps only guard against a mode
-/// that moved; the compass search does the rest).
-pub const MAP_SWEEPS_COLD: usize = 30;
-pub const MAP_SWEEPS_WARM: usize = 5;
+/// How a MAP search starts: slice-sampling sweeps that explore, then the first step of the
+/// compass search that refines the best state visited (log units).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MapSearch {
+    pub sweeps: usize,
+    pub initial_step: f64,
+}
 
-/// The posterior mode: a short slice-sampling run from `start` explores (`sweeps` sweeps, see
-/// [`MAP_SWEEPS_COLD`]), the best state visited is refined by compass search. `stop` is asked
-/// between sweeps and rounds (see [`advance_chains`]).
+impl MapSearch {
+    /// From the prior mean: 30 sweeps explore, the compass starts at half a log unit.
+    pub const COLD: MapSearch = MapSearch {
+        sweeps: 30,
+        initial_step: 0.5,
+    };
+    /// From the previous mode (one observation fewer, so the new mode is near it): one sweep
+    /// guards against a mode that moved, the compass starts at a tenth of a log unit.
+    pub const WARM: MapSearch = MapSearch {
+        sweeps: 1,
+        initial_step: 0.1,
+    };
+}
+
+/// The MAP's compass search stops below this step (log units): 0.3 % of a length-scale or of
+/// the signal variance. Refining further gains less than 1e-3 in log density
+/// (`a_warm_map_is_refined_to_a_thousandth_of_a_nat`), nothing an acquisition can tell apart.
+const MAP_MIN_STEP: f64 = 3e-3;
+
+/// The posterior mode: a short slice-sampling run from `start` explores (see [`MapSearch`]),
+/// the best state visited is refined by compass search. `stop` is asked between sweeps and
+/// rounds (see [`advance_chains`]).
 pub fn maximum_a_posteriori(
     posterior: &Posterior<'_>,
     start: &[f64],
-    sweeps: usize,
+    search: MapSearch,
     seed: u64,
     stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<Vec<f64>, Interrupted> {
@@ -179,7 +200,7 @@ pub fn maximum_a_posteriori(
     let mut theta = start.to_vec();
     let mut logp = log_density(&theta);
     let mut best = (theta.clone(), logp);
-    for _ in 0..sweeps {
+    for _ in 0..search.sweeps {
         if stop() {
             return Err(Interrupted);
         }
@@ -206,7 +227,15 @@ pub fn maximum_a_posteriori(
             .map(|t| posterior.log_density(t))
             .collect()
     };
-    let refined = compass_search(&mut batch, vec![best], &lo, &hi, 0.5, 1e-4, 200);
+    let refined = compass_search(
+        &mut batch,
+        vec![best],
+        &lo,
+        &hi,
+        search.initial_step,
+        MAP_MIN_STEP,
+        200,
+    );
     if stop() {
         return Err(Interrupted);
     }
@@ -251,7 +280,7 @@ mod tests {
             prior: Prior::default(),
         };
         let start = prior_mean(2, &posterior.prior);
-        let map = maximum_a_posteriori(&posterior, &start, MAP_SWEEPS_COLD, 5, &never).unwrap();
+        let map = maximum_a_posteriori(&posterior, &start, MapSearch::COLD, 5, &never).unwrap();
         let map_logp = posterior.log_density(&map);
         let mut chains = vec![start; 10];
         advance_chains(
@@ -283,6 +312,47 @@ mod tests {
             "MAP log density {map_logp} below the samples' 99th percentile {q99}"
         );
         assert!(map_logp > posterior.log_density(&prior_mean(2, &posterior.prior)));
+    }
+
+    /// A warm MAP search (from the mode of the data without its last point) ends within a
+    /// thousandth of a nat of where a compass search with a hundredfold finer step ends.
+    #[test]
+    fn a_warm_map_is_refined_to_a_thousandth_of_a_nat() {
+        let (x, y) = data(41);
+        let fewer = x.subrows(0, 40).to_owned();
+        let diffs = PairwiseDifferences::new(fewer.as_ref());
+        let previous = Posterior {
+            diffs: &diffs,
+            y: &y[..40],
+            noise_variance: 1e-4,
+            prior: Prior::default(),
+        };
+        let start = prior_mean(2, &previous.prior);
+        let old_mode = maximum_a_posteriori(&previous, &start, MapSearch::COLD, 5, &never).unwrap();
+        let diffs = PairwiseDifferences::new(x.as_ref());
+        let posterior = Posterior {
+            diffs: &diffs,
+            y: &y,
+            ..previous
+        };
+        let warm = maximum_a_posteriori(&posterior, &old_mode, MapSearch::WARM, 6, &never).unwrap();
+        let warm_logp = posterior.log_density(&warm);
+        let (lo, hi) = posterior.bounds(2);
+        let mut batch = |points: &[Vec<f64>]| -> Vec<f64> {
+            points.iter().map(|t| posterior.log_density(t)).collect()
+        };
+        let fine = compass_search(
+            &mut batch,
+            vec![(warm.clone(), warm_logp)],
+            &lo,
+            &hi,
+            MAP_MIN_STEP,
+            MAP_MIN_STEP / 100.0,
+            1000,
+        );
+        let gain = fine[0].1 - warm_logp;
+        assert!((0.0..1e-3).contains(&gain), "a finer search gains {gain}");
+        assert_ne!(warm, old_mode, "the mode moved with the new point");
     }
 
     /// The engine's update rule (burn in on early data, then one sweep per new observation)

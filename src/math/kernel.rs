@@ -21,12 +21,6 @@ impl Matern52 {
         self.signal_variance * (1.0 + r + r * r / 3.0) * (-r).exp()
     }
 
-    /// Replaces each squared scaled distance r^2 in `values` by the kernel value at r, in a loop
-    /// the compiler vectorises (see [`exp_nonpositive`]); this is most of a prediction's cost.
-    pub fn of_squared_distances(&self, values: &mut [f64]) {
-        matern_profile_on(Isa::widest(), values, self.signal_variance)
-    }
-
     /// k(a, b) for two points.
     pub fn value(&self, a: &[f64], b: &[f64]) -> f64 {
         let r2: f64 = a
@@ -84,45 +78,68 @@ impl PairwiseDifferences {
     }
 
     /// The lower triangle of the Gram matrix k(X, X) + diagonal * I (the strictly upper
-    /// triangle is left zero: the Cholesky factorisation reads the lower one only).
+    /// triangle is left zero: the Cholesky factorisation reads the lower one only), built
+    /// column by column in place (see [`gram_column`]).
     pub fn gram(&self, kernel: &Matern52, diagonal: f64) -> Mat<f64> {
         let n = self.n;
         let isa = Isa::widest();
-        let pairs = n * n.saturating_sub(1) / 2;
-        let mut r2 = vec![0.0; pairs];
-        for (dim, l) in self.per_dim.iter().zip(&kernel.length_scales) {
-            add_scaled_on(isa, &mut r2, dim, 5.0 / (l * l));
-        }
-        kernel.of_squared_distances(&mut r2);
+        let factors: Vec<f64> = kernel.length_scales.iter().map(|l| 5.0 / (l * l)).collect();
         let mut gram = Mat::<f64>::zeros(n, n);
-        let mut rest = r2.as_slice();
+        let mut offset = 0;
         for j in 0..n {
             let column = gram.col_as_slice_mut(j);
             column[j] = kernel.signal_variance + diagonal;
-            let (below, after) = rest.split_at(n - 1 - j);
-            column[j + 1..].copy_from_slice(below);
-            rest = after;
+            let below = &mut column[j + 1..];
+            let len = below.len();
+            gram_column_on(
+                isa,
+                below,
+                &self.per_dim,
+                offset,
+                &factors,
+                kernel.signal_variance,
+            );
+            offset += len;
         }
         gram
     }
 }
 
-/// acc += values * factor, element by element (a multiply, then an add: the bits of the
-/// scalar loop on every path).
+/// One column of the Gram matrix below its diagonal, in place over zeros: for each dimension k
+/// in turn, r^2 += (x_i,k - x_j,k)^2 * 5 / l_k^2 (a multiply, then an add: the bits of the
+/// scalar loop on every path), then the kernel profile of r^2. `offset` is the column's start
+/// in the packed differences. The column (at most a few kilobytes) stays in the L1 cache
+/// through all d + 1 passes.
 #[inline(always)]
-fn add_scaled(acc: &mut [f64], values: &[f64], factor: f64) {
-    for (a, v) in acc.iter_mut().zip(values) {
-        *a += v * factor;
+fn gram_column(
+    out: &mut [f64],
+    per_dim: &[Vec<f64>],
+    offset: usize,
+    factors: &[f64],
+    signal_variance: f64,
+) {
+    for (dim, factor) in per_dim.iter().zip(factors) {
+        for (a, v) in out.iter_mut().zip(&dim[offset..]) {
+            *a += v * factor;
+        }
     }
+    matern_profile(out, signal_variance);
 }
 
 multiversion! {
-    /// [`add_scaled`] on an instruction set.
-    fn add_scaled_on(acc: &mut [f64], values: &[f64], factor: f64) => add_scaled;
+    /// [`gram_column`] on an instruction set.
+    fn gram_column_on(
+        out: &mut [f64],
+        per_dim: &[Vec<f64>],
+        offset: usize,
+        factors: &[f64],
+        signal_variance: f64,
+    ) => gram_column;
 }
 
-/// s2 (1 + r + r^2 / 3) exp(-r) with r = sqrt(v), in place. Inlined into callers compiled for
-/// wider vector units (see [`Matern52::of_squared_distances`] and the GP's block predictor).
+/// s2 (1 + r + r^2 / 3) exp(-r) with r = sqrt(v), in place, in a loop the compiler vectorises
+/// (see [`exp_nonpositive`]). Inlined into callers compiled for wider vector units (the Gram
+/// column and the GP's block predictor).
 #[inline(always)]
 pub(crate) fn matern_profile(values: &mut [f64], signal_variance: f64) {
     for v in values.iter_mut() {
@@ -130,11 +147,6 @@ pub(crate) fn matern_profile(values: &mut [f64], signal_variance: f64) {
         let polynomial = (r * (1.0 / 3.0)).mul_add(r, 1.0 + r);
         *v = signal_variance * polynomial * exp_nonpositive(-r);
     }
-}
-
-multiversion! {
-    /// [`matern_profile`] on an instruction set.
-    pub(crate) fn matern_profile_on(values: &mut [f64], signal_variance: f64) => matern_profile;
 }
 
 /// exp(x) for x <= 0 without a library call, so that loops over it vectorise: x = k ln 2 + r
@@ -225,11 +237,6 @@ mod tests {
             let k = kernel().of_distance(r2.sqrt());
             assert!((value - k).abs() <= 1e-15 * k.max(1e-300), "{value} vs {k}");
         }
-        for isa in Isa::available() {
-            let mut path = r2.clone();
-            matern_profile_on(isa, &mut path, 1.7);
-            assert_eq!(path, portable, "{isa:?}");
-        }
     }
 
     #[test]
@@ -252,16 +259,23 @@ mod tests {
         }
     }
 
+    /// Every vectorised path builds the Gram matrix's columns with the portable loop's bits.
     #[test]
-    fn every_code_path_adds_the_same_bits() {
-        let values: Vec<f64> = (0..103).map(|i| (i as f64 * 0.37).sin().powi(2)).collect();
-        let start: Vec<f64> = (0..103).map(|i| i as f64 * 1e-3).collect();
-        let mut portable = start.clone();
-        add_scaled(&mut portable, &values, 55.5);
-        for isa in Isa::available() {
-            let mut path = start.clone();
-            add_scaled_on(isa, &mut path, &values, 55.5);
-            assert_eq!(path, portable, "{isa:?}");
+    fn every_code_path_builds_the_same_gram_bits() {
+        let k = kernel();
+        let x = Mat::from_fn(37, 2, |i, j| ((i * 7 + j * 3) % 23) as f64 / 23.0);
+        let diffs = PairwiseDifferences::new(x.as_ref());
+        let factors: Vec<f64> = k.length_scales.iter().map(|l| 5.0 / (l * l)).collect();
+        let mut offset = 0;
+        for len in (1..37).rev() {
+            let mut portable = vec![0.0; len];
+            gram_column(&mut portable, &diffs.per_dim, offset, &factors, 1.7);
+            for isa in Isa::available() {
+                let mut path = vec![0.0; len];
+                gram_column_on(isa, &mut path, &diffs.per_dim, offset, &factors, 1.7);
+                assert_eq!(path, portable, "{isa:?}, column of {len}");
+            }
+            offset += len;
         }
     }
 }

@@ -16,8 +16,8 @@ use crate::math::acquisition::SigmaPoints;
 use crate::math::design::latin_hypercube;
 use crate::math::gp::GaussianProcess;
 use crate::math::hyperparameters::{
-    Interrupted, MAP_SWEEPS_COLD, MAP_SWEEPS_WARM, Posterior, Prior, SliceSettings, advance_chains,
-    kernel_of, maximum_a_posteriori, prior_mean,
+    Interrupted, MapSearch, Posterior, Prior, SliceSettings, advance_chains, kernel_of,
+    maximum_a_posteriori, prior_mean,
 };
 use crate::math::kernel::PairwiseDifferences;
 use crate::math::lattice::unscented_lattice_stage;
@@ -591,14 +591,14 @@ impl Engine {
             Hyperparameters::Map => match &self.chain {
                 Some(c) if usable(c, 1) && c.observations == n => c.particles.clone(),
                 other => {
-                    let (from, sweeps) = other
+                    let (from, search) = other
                         .as_ref()
                         .filter(|c| usable(c, 1))
-                        .map_or((start, MAP_SWEEPS_COLD), |c| {
-                            (c.particles[0].clone(), MAP_SWEEPS_WARM)
+                        .map_or((start, MapSearch::COLD), |c| {
+                            (c.particles[0].clone(), MapSearch::WARM)
                         });
                     vec![maximum_a_posteriori(
-                        posterior, &from, sweeps, seed, &*stop,
+                        posterior, &from, search, seed, &*stop,
                     )?]
                 }
             },
