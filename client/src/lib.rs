@@ -20,10 +20,15 @@
 //! ```
 //!
 //! Every failed call is an [`Error`]; a server's RFC 9457 problem body is decoded into
-//! [`Error::Problem`].
+//! [`Error::Problem`]. Calls that are safe to repeat are repeated when they get no answer or a
+//! 503 (see [`RetryPolicy`]).
+
+mod retry;
 
 use std::time::Duration;
 
+pub use retry::{MAX_RETRY_AFTER, RetryPolicy};
+use retry::{Repeat, no_answer, retry_after};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 pub use ubo_wire as wire;
@@ -60,11 +65,13 @@ pub enum Error {
         error: String,
         body: String,
     },
-    /// The request did not get an answer (connection refused, timeout, ...).
-    #[error("{method} {path}: {source}")]
+    /// The request did not get an answer (connection refused, timeout, ...), after
+    /// `attempts` tries.
+    #[error("{method} {path}: {source} ({attempts} attempt(s))")]
     Transport {
         method: &'static str,
         path: String,
+        attempts: u32,
         #[source]
         source: reqwest::Error,
     },
@@ -113,6 +120,7 @@ pub struct Client {
     base: String,
     token: Option<String>,
     timeout: Duration,
+    retry: RetryPolicy,
 }
 
 /// The environment variable a client's API token comes from when none is given.
@@ -150,13 +158,21 @@ impl Client {
 
     /// This client sending `token` as `Authorization: Bearer` on every call.
     pub fn with_token(self, token: impl Into<String>) -> Result<Self> {
-        Self::build(self.base, Some(token.into()), self.timeout)
+        Ok(Self::build(self.base, Some(token.into()), self.timeout)?.with_retries(self.retry))
+    }
+
+    /// This client repeating safe calls by `policy` (the default is [`RetryPolicy::default`];
+    /// [`RetryPolicy::NEVER`] sends every call once).
+    pub fn with_retries(mut self, policy: RetryPolicy) -> Self {
+        self.retry = policy;
+        self
     }
 
     fn build(base: String, token: Option<String>, timeout: Duration) -> Result<Self> {
         let transport = |source| Error::Transport {
             method: "-",
             path: base.clone(),
+            attempts: 1,
             source,
         };
         let mut headers = reqwest::header::HeaderMap::new();
@@ -182,6 +198,7 @@ impl Client {
             base: base.trim_end_matches('/').to_owned(),
             token,
             timeout,
+            retry: RetryPolicy::default(),
         })
     }
 
@@ -210,11 +227,18 @@ impl Client {
         self.get("/healthz").await
     }
 
-    /// Waits until `/healthz` answers, for at most `timeout`.
+    /// Waits until `/healthz` answers, for at most `timeout` (polling every 25 ms, each poll
+    /// sent once).
     pub async fn wait_healthy(&self, timeout: Duration) -> Result<()> {
         let start = std::time::Instant::now();
         loop {
-            match self.health().await {
+            let path = "/healthz";
+            let once = self.send("GET", path, self.http.get(self.url(path)), Repeat::Once);
+            let answer = match once.await {
+                Ok(response) => decode::<Health>("GET", path, response).await,
+                Err(e) => Err(e),
+            };
+            match answer {
                 Ok(_) => return Ok(()),
                 Err(e) if start.elapsed() > timeout => return Err(e),
                 Err(_) => tokio::time::sleep(Duration::from_millis(25)).await,
@@ -226,7 +250,7 @@ impl Client {
     pub async fn metrics(&self) -> Result<String> {
         let path = "/metrics";
         let response = self
-            .send("GET", path, self.http.get(self.url(path)))
+            .send("GET", path, self.http.get(self.url(path)), Repeat::Safe)
             .await?;
         let (status, body) = read("GET", path, response).await?;
         if status >= 400 {
@@ -257,7 +281,12 @@ impl Client {
     pub async fn delete_study(&self, study: Id) -> Result<()> {
         let path = format!("/v1/studies/{study}");
         let response = self
-            .send("DELETE", &path, self.http.delete(self.url(&path)))
+            .send(
+                "DELETE",
+                &path,
+                self.http.delete(self.url(&path)),
+                Repeat::Once,
+            )
             .await?;
         let (status, body) = read("DELETE", &path, response).await?;
         if status >= 400 {
@@ -279,8 +308,17 @@ impl Client {
         request: &AskRequest,
     ) -> Result<(AskResponse, Option<Duration>)> {
         let path = format!("/v1/studies/{study}/ask");
+        let repeat = match request.client_id {
+            Some(_) => Repeat::Safe,
+            None => Repeat::Once,
+        };
         let response = self
-            .send("POST", &path, self.http.post(self.url(&path)).json(request))
+            .send(
+                "POST",
+                &path,
+                self.http.post(self.url(&path)).json(request),
+                repeat,
+            )
             .await?;
         let engine = server_timing(&response);
         Ok((decode("POST", &path, response).await?, engine))
@@ -289,13 +327,15 @@ impl Client {
     /// Tells a trial's outcome.
     pub async fn tell(&self, study: Id, trial: Id, outcome: Outcome) -> Result<Trial> {
         let path = format!("/v1/studies/{study}/trials/{trial}/tell");
-        self.post(&path, &TellRequest { outcome }).await
+        self.post_as(&path, &TellRequest { outcome }, Repeat::Safe)
+            .await
     }
 
     /// Extends a pending trial's lease (see the study's `lease_seconds`).
     pub async fn heartbeat(&self, study: Id, trial: Id) -> Result<Trial> {
         let path = format!("/v1/studies/{study}/trials/{trial}/heartbeat");
-        self.post(&path, &serde_json::json!({})).await
+        self.post_as(&path, &serde_json::json!({}), Repeat::Safe)
+            .await
     }
 
     /// Heartbeats a trial every `every` until the returned guard is dropped (a task on the
@@ -330,7 +370,12 @@ impl Client {
     pub async fn revoke_token(&self, token: Id) -> Result<Token> {
         let path = format!("/v1/tokens/{token}");
         let response = self
-            .send("DELETE", &path, self.http.delete(self.url(&path)))
+            .send(
+                "DELETE",
+                &path,
+                self.http.delete(self.url(&path)),
+                Repeat::Safe,
+            )
             .await?;
         decode("DELETE", &path, response).await
     }
@@ -359,37 +404,92 @@ impl Client {
 
     /// The model at given points.
     pub async fn predict(&self, study: Id, request: &PredictRequest) -> Result<PredictResponse> {
-        self.post(&format!("/v1/studies/{study}/predict"), request)
-            .await
+        self.post_as(
+            &format!("/v1/studies/{study}/predict"),
+            request,
+            Repeat::Safe,
+        )
+        .await
     }
 
-    /// `GET path`, decoded.
+    /// `GET path`, decoded (repeated by the retry policy).
     pub async fn get<T: DeserializeOwned>(&self, path: &str) -> Result<T> {
         let response = self
-            .send("GET", path, self.http.get(self.url(path)))
+            .send("GET", path, self.http.get(self.url(path)), Repeat::Safe)
             .await?;
         decode("GET", path, response).await
     }
 
-    /// `POST body` to `path`, decoded.
+    /// `POST body` to `path`, decoded (sent once: a POST is not known to be safe to repeat).
     pub async fn post<B: Serialize, T: DeserializeOwned>(&self, path: &str, body: &B) -> Result<T> {
+        self.post_as(path, body, Repeat::Once).await
+    }
+
+    async fn post_as<B: Serialize, T: DeserializeOwned>(
+        &self,
+        path: &str,
+        body: &B,
+        repeat: Repeat,
+    ) -> Result<T> {
         let response = self
-            .send("POST", path, self.http.post(self.url(path)).json(body))
+            .send(
+                "POST",
+                path,
+                self.http.post(self.url(path)).json(body),
+                repeat,
+            )
             .await?;
         decode("POST", path, response).await
     }
 
+    /// Sends `request`; a [`Repeat::Safe`] call is sent again by the retry policy when it got no
+    /// answer or a 503 (the last try's answer or error is the result).
     async fn send(
         &self,
         method: &'static str,
         path: &str,
         request: reqwest::RequestBuilder,
+        repeat: Repeat,
     ) -> Result<reqwest::Response> {
-        request.send().await.map_err(|source| Error::Transport {
-            method,
-            path: path.to_owned(),
-            source,
-        })
+        let tries = match repeat {
+            Repeat::Safe => 1 + self.retry.retries,
+            Repeat::Once => 1,
+        };
+        let mut request = Some(request);
+        let mut attempt = 1;
+        loop {
+            // Every try but the last sends a copy (a JSON body always copies).
+            let copy = (attempt < tries)
+                .then(|| request.as_ref().and_then(|r| r.try_clone()))
+                .flatten();
+            let last = copy.is_none();
+            let this_try = match copy {
+                Some(copy) => copy,
+                None => request.take().expect("the last try has the request"),
+            };
+            let retry_after = match this_try.send().await {
+                Ok(response) if !last && response.status().as_u16() == 503 => {
+                    retry_after(&response)
+                }
+                Ok(response) => return Ok(response),
+                Err(e) if !last && no_answer(&e) => None,
+                Err(source) => {
+                    return Err(Error::Transport {
+                        method,
+                        path: path.to_owned(),
+                        attempts: attempt,
+                        source,
+                    });
+                }
+            };
+            tokio::time::sleep(self.retry.pause(
+                attempt,
+                retry_after,
+                rand::random_range(0.5..1.0),
+            ))
+            .await;
+            attempt += 1;
+        }
     }
 }
 
@@ -444,6 +544,7 @@ async fn read(
     let body = response.text().await.map_err(|source| Error::Transport {
         method,
         path: path.to_owned(),
+        attempts: 1,
         source,
     })?;
     Ok((status, body))
