@@ -258,6 +258,17 @@ async fn wait_for(
     }
 }
 
+/// Waits until the model slice has drawn its grid.
+async fn wait_slice_ready(browser: &Browser) {
+    wait_for(
+        browser,
+        "the slice",
+        "return document.getElementById('slice').dataset.state;",
+        |v| v == "ready",
+    )
+    .await;
+}
+
 async fn text(browser: &Browser, css: &str) -> String {
     browser
         .find(Locator::Css(css))
@@ -545,10 +556,7 @@ async fn the_study_page_shows_trials_incumbents_convergence_and_the_model() {
         assert_eq!(count(&browser, "#convergence-svg .unscented-line").await, 1);
 
         // The model slice: a 32 x 32 grid drawn in many colours.
-        wait_for(&browser, "the slice", "return document.getElementById('slice').dataset.state;", |v| {
-            v == "ready"
-        })
-        .await;
+        wait_slice_ready(&browser).await;
         assert_eq!(
             browser
                 .execute("return document.getElementById('slice').dataset.points;", vec![])
@@ -634,13 +642,7 @@ async fn the_study_page_follows_new_trials_without_a_reload() {
             .await
             .unwrap();
         wait_count(&browser, "#trials tbody tr", 12).await;
-        wait_for(
-            &browser,
-            "the slice",
-            "return document.getElementById('slice').dataset.state;",
-            |v| v == "ready",
-        )
-        .await;
+        wait_slice_ready(&browser).await;
         // A mark that a reload would wipe.
         browser
             .execute("window.stillTheSamePage = true; return true;", vec![])
@@ -741,13 +743,7 @@ async fn a_server_with_tokens_gets_a_token_prompt_then_works_with_a_read_token()
             .await
             .unwrap();
         wait_count(&browser, "#trials tbody tr", 12).await;
-        wait_for(
-            &browser,
-            "the slice",
-            "return document.getElementById('slice').dataset.state;",
-            |v| v == "ready",
-        )
-        .await;
+        wait_slice_ready(&browser).await;
         screenshot(&browser, &shots_dir(), "token-study.png").await;
 
         // The only errors are the refused calls before the token (Chromium logs them).
@@ -849,10 +845,7 @@ async fn readme_screenshots() {
             v.as_u64().is_some_and(|n| n > 0)
         })
         .await;
-        wait_for(&browser, "the slice", "return document.getElementById('slice').dataset.state;", |v| {
-            v == "ready"
-        })
-        .await;
+        wait_slice_ready(&browser).await;
         screenshot(&browser, &shots, "study.png").await;
         // The slice section scrolled to the top of the window.
         browser

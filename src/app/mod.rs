@@ -473,7 +473,6 @@ impl StudyService {
         Ok((study, view))
     }
 
-    /// `trial` with its target under the qualities the study has seen.
     /// A trial as the API shows it. Only a collision's target depends on the qualities the
     /// study has seen (the penalty's scale), so only then are they read.
     async fn view(&self, study: &StudyRecord, trial: TrialRecord) -> Result<TrialView, AppError> {

@@ -19,7 +19,8 @@
 //!
 //! Every write that changes a study's trials (triggers on `trials`: a new trial, a state
 //! change) or its chain bumps `studies.version` in the same statement; a server's cached engine
-//! compares it with the version it last read (see `app::engines`). Migrations are embedded: `migrations/sqlite/` and `migrations/postgres/`.
+//! compares it with the version it last read (see `app::engines`). Migrations are embedded:
+//! `migrations/sqlite/` and `migrations/postgres/`.
 
 mod points;
 pub(crate) mod postgres;
