@@ -151,3 +151,34 @@ fn map_and_fixed_hyperparameters_suggest_from_the_model() {
         assert_eq!(first, again, "{mode:?} is deterministic");
     }
 }
+
+/// Parallel work (chains, prediction tasks, the two sides of a slice bracket) is split so that
+/// the bits do not depend on the number of threads, for MCMC and for a lone MAP chain.
+#[test]
+fn the_number_of_threads_does_not_change_the_bits() {
+    use ubo::study::Hyperparameters;
+    let data = observations(40);
+    for mode in [Hyperparameters::default(), Hyperparameters::Map] {
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let mut s = settings(5);
+                s.hyperparameters = mode.clone();
+                let mut engine = Engine::new(2, s).unwrap();
+                let mut last = Vec::new();
+                for n in 30..=40 {
+                    last = engine
+                        .suggest(&AskContext::new(n, &data[..n], &[]), 2)
+                        .unwrap();
+                }
+                (last, engine.chain_state().cloned())
+            })
+        };
+        let one = run(1);
+        assert_eq!(one, run(2), "{mode:?}");
+        assert_eq!(one, run(3), "{mode:?}");
+    }
+}

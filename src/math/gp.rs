@@ -9,12 +9,15 @@
 //! block, the mean and the forward substitution L v = k(X, x) are all loops over the points of
 //! the block, in one function compiled for the widest vector unit the CPU has.
 
+use std::cell::RefCell;
+
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::{cholesky_in_place, cholesky_in_place_scratch};
 use faer::linalg::triangular_solve::{
     solve_lower_triangular_in_place, solve_upper_triangular_in_place,
 };
 use faer::{Mat, MatRef, Par};
+use rayon::prelude::*;
 
 use super::kernel::{Matern52, PairwiseDifferences, matern_profile};
 use super::simd::{Isa, multiversion};
@@ -28,6 +31,10 @@ const MIN_PIVOT: f64 = 1e-12;
 
 /// Points predicted together (the width of the vectorised loops).
 const LANES: usize = 32;
+
+/// Points one parallel prediction task takes: eight blocks of [`LANES`] (about 0.15 ms at
+/// n = 160), so that tasks cost little to schedule and blocks are the same as in one pass.
+const TASK_POINTS: usize = 8 * LANES;
 
 /// One value per point of a block, aligned to a cache line (64 bytes, also the width of an
 /// AVX-512 register) so that no vector load or store splits a cache line.
@@ -56,70 +63,100 @@ pub struct GaussianProcess {
 #[error("the kernel matrix is not positive definite")]
 pub struct NotPositiveDefinite;
 
-/// The Cholesky factor (in the lower triangle) of the symmetric matrix `build()` returns,
-/// adding the smallest jitter of [`JITTERS`] that works; a failed attempt overwrites the matrix,
-/// so each retry builds it afresh. Single-threaded: callers parallelise across particles, and
-/// faer's threads would only add overhead at these sizes.
-fn factor(
-    build: impl Fn() -> Mat<f64>,
-    signal_variance: f64,
-) -> Result<Mat<f64>, NotPositiveDefinite> {
-    let mut scratch: Option<MemBuffer> = None;
-    for jitter in JITTERS {
-        let mut gram = build();
-        let n = gram.nrows();
-        for i in 0..n {
-            gram[(i, i)] += jitter * signal_variance;
-        }
-        let scratch = scratch.get_or_insert_with(|| {
-            MemBuffer::new(cholesky_in_place_scratch::<f64>(
+/// The memory a thread's likelihood evaluations reuse: the Gram matrix (factorised in place)
+/// and faer's scratch space. A fresh n x n matrix per evaluation cost a memset and, above the
+/// allocator's mmap threshold (n > 128), page faults: about 7 % of a MAP suggestion at n = 160.
+/// Each thread that fits keeps one, of its last n (8 MB at 1000 observations, the most a study
+/// holds): the rayon pool's threads for good, a blocking thread until it exits.
+struct Workspace {
+    gram: Mat<f64>,
+    scratch: MemBuffer,
+}
+
+impl Workspace {
+    fn new(n: usize) -> Self {
+        Self {
+            gram: Mat::zeros(n, n),
+            scratch: MemBuffer::new(cholesky_in_place_scratch::<f64>(
                 n,
                 Par::Seq,
                 Default::default(),
-            ))
-        });
+            )),
+        }
+    }
+}
+
+thread_local! {
+    static WORKSPACE: RefCell<Option<Workspace>> = const { RefCell::new(None) };
+}
+
+/// Factorises K = k(X, X) + noise_variance I in place in `work.gram` (its lower triangle
+/// becomes L), adding the smallest jitter of [`JITTERS`] that works; a failed attempt
+/// overwrites the matrix, so each retry builds it afresh. Single-threaded: callers parallelise
+/// across particles, and faer's threads would only add overhead at these sizes.
+fn factor(
+    work: &mut Workspace,
+    diffs: &PairwiseDifferences,
+    kernel: &Matern52,
+    noise_variance: f64,
+) -> Result<(), NotPositiveDefinite> {
+    let n = diffs.len();
+    let signal_variance = kernel.signal_variance;
+    for jitter in JITTERS {
+        let gram = &mut work.gram;
+        diffs.gram_into(kernel, noise_variance, gram);
+        for i in 0..n {
+            gram[(i, i)] += jitter * signal_variance;
+        }
         let done = cholesky_in_place(
             gram.as_mut(),
             Default::default(),
             Par::Seq,
-            MemStack::new(scratch),
+            MemStack::new(&mut work.scratch),
             Default::default(),
         );
         // A pivot L_ii^2 is the variance left at point i given the points before it; below
         // MIN_PIVOT * s2 it is rounding noise (a duplicate point without noise), not information.
         let well_conditioned = (0..n).all(|i| gram[(i, i)].powi(2) >= MIN_PIVOT * signal_variance);
         if done.is_ok() && well_conditioned {
-            return Ok(gram);
+            return Ok(());
         }
     }
     Err(NotPositiveDefinite)
 }
 
 /// Solves L L^T a = y.
-fn cholesky_solve(chol: &Mat<f64>, y: &[f64]) -> Vec<f64> {
+fn cholesky_solve(chol: MatRef<'_, f64>, y: &[f64]) -> Vec<f64> {
     let mut rhs = Mat::from_fn(y.len(), 1, |i, _| y[i]);
-    solve_lower_triangular_in_place(chol.as_ref(), rhs.as_mut(), Par::Seq);
+    solve_lower_triangular_in_place(chol, rhs.as_mut(), Par::Seq);
     solve_upper_triangular_in_place(chol.transpose(), rhs.as_mut(), Par::Seq);
     (0..y.len()).map(|i| rhs[(i, 0)]).collect()
 }
 
-/// The log marginal likelihood and the pieces that produced it.
-fn condition(
+/// Conditions on the data and hands `then` the Cholesky factor L (lower triangle; the upper
+/// one holds no meaning), alpha and the log marginal likelihood. L lives in this thread's
+/// [`Workspace`] and is overwritten by the next fit on the thread.
+fn condition<R>(
     diffs: &PairwiseDifferences,
     y: &[f64],
     kernel: &Matern52,
     noise_variance: f64,
-) -> Result<(Mat<f64>, Vec<f64>, f64), NotPositiveDefinite> {
-    let chol = factor(
-        || diffs.gram(kernel, noise_variance),
-        kernel.signal_variance,
-    )?;
-    let alpha = cholesky_solve(&chol, y);
-    let n = y.len() as f64;
-    let fit: f64 = y.iter().zip(&alpha).map(|(a, b)| a * b).sum();
-    let log_det: f64 = (0..y.len()).map(|i| chol[(i, i)].ln()).sum();
-    let ll = -0.5 * fit - log_det - 0.5 * n * (2.0 * std::f64::consts::PI).ln();
-    Ok((chol, alpha, ll))
+    then: impl FnOnce(MatRef<'_, f64>, Vec<f64>, f64) -> R,
+) -> Result<R, NotPositiveDefinite> {
+    let n = y.len();
+    WORKSPACE.with_borrow_mut(|slot| {
+        let work = match slot {
+            Some(w) if w.gram.nrows() == n => w,
+            _ => slot.insert(Workspace::new(n)),
+        };
+        factor(work, diffs, kernel, noise_variance)?;
+        let chol = work.gram.as_ref();
+        let alpha = cholesky_solve(chol, y);
+        let fit: f64 = y.iter().zip(&alpha).map(|(a, b)| a * b).sum();
+        let log_det: f64 = (0..n).map(|i| chol[(i, i)].ln()).sum();
+        let ll = -0.5 * fit - log_det - 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln();
+        Ok(then(chol, alpha, ll))
+    })
 }
 
 /// log p(y | X, kernel); minus infinity where the Gram matrix cannot be factorised.
@@ -129,7 +166,7 @@ pub fn log_marginal_likelihood(
     kernel: &Matern52,
     noise_variance: f64,
 ) -> f64 {
-    condition(diffs, y, kernel, noise_variance).map_or(f64::NEG_INFINITY, |(_, _, ll)| ll)
+    condition(diffs, y, kernel, noise_variance, |_, _, ll| ll).unwrap_or(f64::NEG_INFINITY)
 }
 
 impl GaussianProcess {
@@ -152,15 +189,18 @@ impl GaussianProcess {
         noise_variance: f64,
     ) -> Result<Self, NotPositiveDefinite> {
         assert_eq!(x.nrows(), y.len(), "one output per input row");
-        let (chol, alpha, log_likelihood) = condition(diffs, y, &kernel, noise_variance)?;
+        let (chol_rows, alpha, log_likelihood) =
+            condition(diffs, y, &kernel, noise_variance, |chol, alpha, ll| {
+                let rows = (0..y.len())
+                    .flat_map(|i| (0..=i).map(move |j| (i, j)))
+                    .map(|(i, j)| chol[(i, j)])
+                    .collect::<Vec<f64>>();
+                (rows, alpha, ll)
+            })?;
         let factors = kernel.scale_factors();
         let x_scaled = (0..x.nrows())
             .flat_map(|i| (0..x.ncols()).map(move |k| (i, k)))
             .map(|(i, k)| x[(i, k)] * factors[k])
-            .collect();
-        let chol_rows = (0..y.len())
-            .flat_map(|i| (0..=i).map(move |j| (i, j)))
-            .map(|(i, j)| chol[(i, j)])
             .collect();
         Ok(Self {
             x_scaled,
@@ -192,13 +232,42 @@ impl GaussianProcess {
         means
     }
 
+    /// Predicts every row of `points`: batches of more than [`TASK_POINTS`] rows are split
+    /// into tasks of that many, run in parallel (a lone GP, as in MAP mode, then uses every
+    /// thread; a point's prediction does not depend on the task or block it is in).
     fn predict_blocks(
         &self,
         points: MatRef<'_, f64>,
         means: &mut [f64],
+        variances: Option<&mut [f64]>,
+    ) {
+        if points.nrows() <= TASK_POINTS {
+            return self.predict_rows(points, 0, means, variances);
+        }
+        match variances {
+            Some(variances) => means
+                .par_chunks_mut(TASK_POINTS)
+                .zip(variances.par_chunks_mut(TASK_POINTS))
+                .enumerate()
+                .for_each(|(task, (mu, var))| {
+                    self.predict_rows(points, task * TASK_POINTS, mu, Some(var))
+                }),
+            None => means
+                .par_chunks_mut(TASK_POINTS)
+                .enumerate()
+                .for_each(|(task, mu)| self.predict_rows(points, task * TASK_POINTS, mu, None)),
+        }
+    }
+
+    /// Predicts rows `first .. first + means.len()` of `points`, [`LANES`] at a time.
+    fn predict_rows(
+        &self,
+        points: MatRef<'_, f64>,
+        first: usize,
+        means: &mut [f64],
         mut variances: Option<&mut [f64]>,
     ) {
-        let (m, d) = (points.nrows(), points.ncols());
+        let (m, d) = (means.len(), points.ncols());
         let mut block = vec![Lanes::ZERO; d];
         let mut work = vec![Lanes::ZERO; self.alpha.len()];
         let isa = Isa::widest();
@@ -208,7 +277,7 @@ impl GaussianProcess {
             // A short last block repeats its last point.
             for ((k, coords), factor) in block.iter_mut().enumerate().zip(&factors) {
                 for (c, v) in coords.0.iter_mut().enumerate() {
-                    *v = points[(start + c.min(len - 1), k)] * factor;
+                    *v = points[(first + start + c.min(len - 1), k)] * factor;
                 }
             }
             let (mu, var) = predict_block_on(isa, self, &block, &mut work, variances.is_some());

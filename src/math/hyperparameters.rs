@@ -133,7 +133,7 @@ pub fn advance_chains(
     chains.par_iter_mut().enumerate().for_each(|(i, theta)| {
         let mut rng = seeded_rng(&[seed, i as u64]);
         let widths = vec![settings.width; theta.len()];
-        let mut log_density = |t: &[f64]| posterior.log_density(t);
+        let log_density = |t: &[f64]| posterior.log_density(t);
         let mut logp = log_density(theta);
         for _ in 0..sweeps {
             if stop() {
@@ -143,7 +143,7 @@ pub fn advance_chains(
             logp = slice::sweep(
                 theta,
                 logp,
-                &mut log_density,
+                &log_density,
                 &widths,
                 settings.max_steps,
                 &mut rng,
@@ -196,7 +196,7 @@ pub fn maximum_a_posteriori(
     let mut rng = seeded_rng(&[seed, u64::MAX]);
     let settings = SliceSettings::default();
     let widths = vec![settings.width; start.len()];
-    let mut log_density = |t: &[f64]| posterior.log_density(t);
+    let log_density = |t: &[f64]| posterior.log_density(t);
     let mut theta = start.to_vec();
     let mut logp = log_density(&theta);
     let mut best = (theta.clone(), logp);
@@ -207,7 +207,7 @@ pub fn maximum_a_posteriori(
         logp = slice::sweep(
             &mut theta,
             logp,
-            &mut log_density,
+            &log_density,
             &widths,
             settings.max_steps,
             &mut rng,

@@ -78,13 +78,20 @@ impl PairwiseDifferences {
     }
 
     /// The lower triangle of the Gram matrix k(X, X) + diagonal * I (the strictly upper
-    /// triangle is left zero: the Cholesky factorisation reads the lower one only), built
-    /// column by column in place (see [`gram_column`]).
+    /// triangle is left zero: the Cholesky factorisation reads the lower one only).
     pub fn gram(&self, kernel: &Matern52, diagonal: f64) -> Mat<f64> {
+        let mut gram = Mat::<f64>::zeros(self.n, self.n);
+        self.gram_into(kernel, diagonal, &mut gram);
+        gram
+    }
+
+    /// Writes the lower triangle of k(X, X) + diagonal * I into `gram` (n x n), column by
+    /// column in place (see [`gram_column`]); the strictly upper triangle is not touched.
+    pub fn gram_into(&self, kernel: &Matern52, diagonal: f64, gram: &mut Mat<f64>) {
         let n = self.n;
+        assert_eq!((gram.nrows(), gram.ncols()), (n, n), "an n x n matrix");
         let isa = Isa::widest();
         let factors: Vec<f64> = kernel.length_scales.iter().map(|l| 5.0 / (l * l)).collect();
-        let mut gram = Mat::<f64>::zeros(n, n);
         let mut offset = 0;
         for j in 0..n {
             let column = gram.col_as_slice_mut(j);
@@ -101,15 +108,14 @@ impl PairwiseDifferences {
             );
             offset += len;
         }
-        gram
     }
 }
 
-/// One column of the Gram matrix below its diagonal, in place over zeros: for each dimension k
-/// in turn, r^2 += (x_i,k - x_j,k)^2 * 5 / l_k^2 (a multiply, then an add: the bits of the
-/// scalar loop on every path), then the kernel profile of r^2. `offset` is the column's start
-/// in the packed differences. The column (at most a few kilobytes) stays in the L1 cache
-/// through all d + 1 passes.
+/// One column of the Gram matrix below its diagonal, in place (whatever `out` held before):
+/// from r^2 = 0, for each dimension k in turn r^2 += (x_i,k - x_j,k)^2 * 5 / l_k^2 (a
+/// multiply, then an add: the bits of the scalar loop on every path), then the kernel profile
+/// of r^2. `offset` is the column's start in the packed differences. The column (at most a few
+/// kilobytes) stays in the L1 cache through all d + 1 passes.
 #[inline(always)]
 fn gram_column(
     out: &mut [f64],
@@ -118,6 +124,7 @@ fn gram_column(
     factors: &[f64],
     signal_variance: f64,
 ) {
+    out.fill(0.0);
     for (dim, factor) in per_dim.iter().zip(factors) {
         for (a, v) in out.iter_mut().zip(&dim[offset..]) {
             *a += v * factor;
@@ -271,7 +278,8 @@ mod tests {
             let mut portable = vec![0.0; len];
             gram_column(&mut portable, &diffs.per_dim, offset, &factors, 1.7);
             for isa in Isa::available() {
-                let mut path = vec![0.0; len];
+                // Whatever the column held before (a reused matrix) is overwritten.
+                let mut path = vec![f64::NAN; len];
                 gram_column_on(isa, &mut path, &diffs.per_dim, offset, &factors, 1.7);
                 assert_eq!(path, portable, "{isa:?}, column of {len}");
             }

@@ -9,10 +9,12 @@ use rand::{Rng, RngExt};
 /// `log_density` is the unnormalised log density (minus infinity outside its support);
 /// `current` is its value at `x` on entry. `widths` are the initial bracket widths per
 /// coordinate and `max_steps` bounds the stepping out. Returns the log density at the new `x`.
+/// The bracket's two sides step out independently, so they run in parallel (`rayon::join`):
+/// a lone chain, as in a MAP search, then uses two threads; the draws are the same.
 pub fn sweep<R: Rng>(
     x: &mut [f64],
     current: f64,
-    log_density: &mut impl FnMut(&[f64]) -> f64,
+    log_density: &(impl Fn(&[f64]) -> f64 + Sync),
     widths: &[f64],
     max_steps: usize,
     rng: &mut R,
@@ -30,7 +32,7 @@ fn update_coordinate<R: Rng>(
     x: &mut [f64],
     i: usize,
     logp: f64,
-    log_density: &mut impl FnMut(&[f64]) -> f64,
+    log_density: &(impl Fn(&[f64]) -> f64 + Sync),
     width: f64,
     max_steps: usize,
     rng: &mut R,
@@ -38,25 +40,31 @@ fn update_coordinate<R: Rng>(
     let x0 = x[i];
     // The slice: { x : log p(x) > level }, level = log p(x0) - Exp(1).
     let level = logp + rng.random::<f64>().ln();
-    let mut at = |x: &mut [f64], v: f64| {
+    let at = |x: &mut [f64], v: f64| {
         x[i] = v;
         log_density(x)
     };
 
-    // Stepping out with a randomly placed bracket of the given width.
-    let mut lo = x0 - width * rng.random::<f64>();
-    let mut hi = lo + width;
+    // Stepping out with a randomly placed bracket of the given width: each side moves out by
+    // whole widths while it is inside the slice, within its share of `max_steps`.
+    let lo = x0 - width * rng.random::<f64>();
+    let hi = lo + width;
     let left_steps = (max_steps as f64 * rng.random::<f64>()) as usize;
-    let mut right_steps = max_steps.saturating_sub(1 + left_steps);
-    let mut j = left_steps;
-    while j > 0 && at(x, lo) > level {
-        lo -= width;
-        j -= 1;
-    }
-    while right_steps > 0 && at(x, hi) > level {
-        hi += width;
-        right_steps -= 1;
-    }
+    let right_steps = max_steps.saturating_sub(1 + left_steps);
+    let step_out = |mut end: f64, steps: usize, direction: f64| {
+        let mut x = x.to_vec();
+        for _ in 0..steps {
+            if at(&mut x, end) <= level {
+                break;
+            }
+            end += direction * width;
+        }
+        end
+    };
+    let (mut lo, mut hi) = rayon::join(
+        || step_out(lo, left_steps, -1.0),
+        || step_out(hi, right_steps, 1.0),
+    );
 
     // Shrinkage: draw uniformly in the bracket, pulling the side beyond the draw inwards.
     loop {
@@ -93,7 +101,7 @@ mod tests {
 
     fn run(
         start: Vec<f64>,
-        logp: &mut impl FnMut(&[f64]) -> f64,
+        logp: &(impl Fn(&[f64]) -> f64 + Sync),
         n: usize,
         seed: u64,
     ) -> Vec<Vec<f64>> {
@@ -115,8 +123,8 @@ mod tests {
     fn reproduces_a_gaussian_in_one_dimension() {
         // N(1.5, 0.7^2): with 20,000 nearly independent draws the standard error of the mean is
         // about 0.005 and that of the variance about 0.005; margins are several times that.
-        let mut logp = |x: &[f64]| -0.5 * ((x[0] - 1.5) / 0.7).powi(2);
-        let s = run(vec![-3.0], &mut logp, 20_000, 7);
+        let logp = |x: &[f64]| -0.5 * ((x[0] - 1.5) / 0.7).powi(2);
+        let s = run(vec![-3.0], &logp, 20_000, 7);
         let (m, v) = moments(&s, 0);
         assert!((m - 1.5).abs() < 0.03, "mean {m}");
         assert!((v - 0.49).abs() < 0.03, "variance {v}");
@@ -127,14 +135,14 @@ mod tests {
         // A correlated Gaussian (rho = 0.8, sd 1 and 2) truncated to x0 > 0: the truncated
         // marginal of x0 is half-normal with mean sqrt(2/pi) and variance 1 - 2/pi.
         let rho: f64 = 0.8;
-        let mut logp = |x: &[f64]| {
+        let logp = |x: &[f64]| {
             if x[0] <= 0.0 {
                 return f64::NEG_INFINITY;
             }
             let (a, b) = (x[0], x[1] / 2.0);
             -0.5 * (a * a - 2.0 * rho * a * b + b * b) / (1.0 - rho * rho)
         };
-        let s = run(vec![0.5, 0.0], &mut logp, 40_000, 11);
+        let s = run(vec![0.5, 0.0], &logp, 40_000, 11);
         let (m0, v0) = moments(&s, 0);
         let (m1, v1) = moments(&s, 1);
         let half_mean = (2.0 / std::f64::consts::PI).sqrt();
