@@ -3,7 +3,7 @@
 
 use ubo::study::engine::AskContext;
 use ubo::study::engine::ChainState;
-use ubo::study::{Engine, EngineSettings, Observation, Strategy};
+use ubo::study::{Engine, EngineSettings, Observation, Strategy, Suggestion};
 
 fn observations(n: usize) -> Vec<Observation> {
     (0..n)
@@ -21,20 +21,27 @@ fn settings(seed: u64) -> EngineSettings {
     s
 }
 
+/// A fresh engine's last batch of two and its chain state after the data grew one observation
+/// at a time, as a study's do, from `first` observations to all of `data`.
+fn grown(
+    settings: EngineSettings,
+    data: &[Observation],
+    first: usize,
+) -> (Vec<Suggestion>, Option<ChainState>) {
+    let mut engine = Engine::new(2, settings).unwrap();
+    let mut last = Vec::new();
+    for n in first..=data.len() {
+        last = engine
+            .suggest(&AskContext::new(n, &data[..n], &[]), 2)
+            .unwrap();
+    }
+    (last, engine.chain_state().cloned())
+}
+
 #[test]
 fn same_seed_settings_and_observations_give_the_same_bits() {
     let data = observations(12);
-    let run = || {
-        let mut engine = Engine::new(2, settings(9)).unwrap();
-        // Grow the data one observation at a time, as a study does.
-        let mut last = Vec::new();
-        for n in 6..=12 {
-            last = engine
-                .suggest(&AskContext::new(n, &data[..n], &[]), 2)
-                .unwrap();
-        }
-        (last, engine.chain_state().cloned())
-    };
+    let run = || grown(settings(9), &data, 6);
     let (a, chain_a) = run();
     let (b, chain_b) = run();
     assert_eq!(a, b);
@@ -164,18 +171,9 @@ fn the_number_of_threads_does_not_change_the_bits() {
                 .num_threads(threads)
                 .build()
                 .unwrap();
-            pool.install(|| {
-                let mut s = settings(5);
-                s.hyperparameters = mode.clone();
-                let mut engine = Engine::new(2, s).unwrap();
-                let mut last = Vec::new();
-                for n in 30..=40 {
-                    last = engine
-                        .suggest(&AskContext::new(n, &data[..n], &[]), 2)
-                        .unwrap();
-                }
-                (last, engine.chain_state().cloned())
-            })
+            let mut s = settings(5);
+            s.hyperparameters = mode.clone();
+            pool.install(|| grown(s, &data, 30))
         };
         let one = run(1);
         assert_eq!(one, run(2), "{mode:?}");
