@@ -232,13 +232,7 @@ impl Client {
     pub async fn wait_healthy(&self, timeout: Duration) -> Result<()> {
         let start = std::time::Instant::now();
         loop {
-            let path = "/healthz";
-            let once = self.send("GET", path, self.http.get(self.url(path)), Repeat::Once);
-            let answer = match once.await {
-                Ok(response) => decode::<Health>("GET", path, response).await,
-                Err(e) => Err(e),
-            };
-            match answer {
+            match self.get_as::<Health>("/healthz", Repeat::Once).await {
                 Ok(_) => return Ok(()),
                 Err(e) if start.elapsed() > timeout => return Err(e),
                 Err(_) => tokio::time::sleep(Duration::from_millis(25)).await,
@@ -414,8 +408,12 @@ impl Client {
 
     /// `GET path`, decoded (repeated by the retry policy).
     pub async fn get<T: DeserializeOwned>(&self, path: &str) -> Result<T> {
+        self.get_as(path, Repeat::Safe).await
+    }
+
+    async fn get_as<T: DeserializeOwned>(&self, path: &str, repeat: Repeat) -> Result<T> {
         let response = self
-            .send("GET", path, self.http.get(self.url(path)), Repeat::Safe)
+            .send("GET", path, self.http.get(self.url(path)), repeat)
             .await?;
         decode("GET", path, response).await
     }

@@ -77,16 +77,9 @@ impl PairwiseDifferences {
         self.n == 0
     }
 
-    /// The lower triangle of the Gram matrix k(X, X) + diagonal * I (the strictly upper
-    /// triangle is left zero: the Cholesky factorisation reads the lower one only).
-    pub fn gram(&self, kernel: &Matern52, diagonal: f64) -> Mat<f64> {
-        let mut gram = Mat::<f64>::zeros(self.n, self.n);
-        self.gram_into(kernel, diagonal, &mut gram);
-        gram
-    }
-
     /// Writes the lower triangle of k(X, X) + diagonal * I into `gram` (n x n), column by
-    /// column in place (see [`gram_column`]); the strictly upper triangle is not touched.
+    /// column in place (see [`gram_column`]); the strictly upper triangle is not touched (the
+    /// Cholesky factorisation reads the lower one only).
     pub fn gram_into(&self, kernel: &Matern52, diagonal: f64, gram: &mut Mat<f64>) {
         let n = self.n;
         assert_eq!((gram.nrows(), gram.ncols()), (n, n), "an n x n matrix");
@@ -250,11 +243,12 @@ mod tests {
     fn gram_agrees_with_pointwise_values() {
         let k = kernel();
         let x = Mat::from_fn(5, 2, |i, j| ((i * 7 + j * 3) % 11) as f64 / 11.0);
-        let gram = PairwiseDifferences::new(x.as_ref()).gram(&k, 0.25);
+        let mut gram = Mat::<f64>::zeros(x.nrows(), x.nrows());
+        PairwiseDifferences::new(x.as_ref()).gram_into(&k, 0.25, &mut gram);
         for i in 0..5 {
             for j in 0..5 {
                 if j > i {
-                    assert_eq!(gram[(i, j)], 0.0, "the upper triangle is left zero");
+                    assert_eq!(gram[(i, j)], 0.0, "the upper triangle is not touched");
                     continue;
                 }
                 let a: Vec<f64> = (0..2).map(|c| x[(i, c)]).collect();
