@@ -12,6 +12,7 @@ use std::time::{Duration, Instant};
 use common::{Backend, Binary};
 use serde_json::{Value, json};
 use ubo::wire::{Problem, Study};
+use ubo_client::Client;
 
 /// A raw request's status and problem body (if any), with extra headers.
 async fn send(
@@ -439,7 +440,7 @@ on_both_backends!(slow_clients_foreign_hosts_and_other_origins_are_refused, #[to
 async fn slow_clients_foreign_hosts_and_other_origins_are_refused(backend: Backend) {
     let dir = tempfile::tempdir().unwrap();
     let db = backend.fresh_db(dir.path()).await;
-    let server = Binary::start(
+    let mut server = Binary::start(
         &db,
         &[
             "--header-timeout",
@@ -480,6 +481,10 @@ async fn slow_clients_foreign_hosts_and_other_origins_are_refused(backend: Backe
         );
     }
     assert!(start.elapsed() < Duration::from_secs(5));
+    // The server closes a connection idle for its header timeout (1 s here, below the client's
+    // pool idle timeout), so the pooled connection of the health check may be closing just as
+    // the next call is sent on it. A fresh client starts with an empty pool.
+    server.client = Client::new(server.client.base()).unwrap();
 
     let s: Study = server
         .post(
