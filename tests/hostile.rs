@@ -140,6 +140,7 @@ async fn unbounded_settings_names_and_bodies_are_refused_and_change_nothing(back
             "/collision_penalty/lambda",
         ),
         (json!({"min_separation": 1e9}), "/min_separation"),
+        (json!({"prior_mean_depth": 1e300}), "/prior_mean_depth"),
         (
             json!({"stagnation_jump": 4_000_000_000u64}),
             "/stagnation_jump",

@@ -1,6 +1,7 @@
 //! Trials are a robot's minutes: the engine does not repeat itself, keeps concurrent clients'
 //! points apart, jumps out of stagnation as the reference library does, and does not pile its
-//! suggestions onto the box's corners on a flat, penalised landscape.
+//! suggestions onto the box's faces and corners: not on a flat, penalised landscape (the
+//! penalty's scale), nor where only short length-scales fit the data (the prior mean).
 
 mod common;
 
@@ -76,56 +77,105 @@ async fn no_suggestion_repeats_or_nearly_repeats_an_observed_point() {
     server.stop().await;
 }
 
-/// A flat, penalised 2-D landscape (tiny qualities, a collision region): with the paper's
-/// absolute penalty the suggestions pile onto the box boundary; with the penalty scaled by the
-/// qualities seen (the default) they do not. Four seeds, counted together.
+/// Qualities up to 0.003 in a bump; collisions where a + b > 1.1, more contacts deeper in: with
+/// the volume measure's scale, a flat shelf of qualities beside the penalty's dips.
+fn flat_penalised(x: &[f64]) -> Value {
+    let depth = x[0] + x[1] - 1.1;
+    if depth > 0.0 {
+        json!({"kind": "collision", "contacts": 1 + (depth * 20.0) as u32})
+    } else {
+        let bump = (-((x[0] - 0.35).powi(2) + (x[1] - 0.4).powi(2)) / 0.02).exp();
+        json!({"kind": "quality", "value": 0.003 * bump})
+    }
+}
+
+/// Two narrow bumps (qualities up to 0.01, a tenth of the box wide) over a faint ripple in
+/// 3-D, and collisions where a + c > 1.3: a landscape the model can only fit with short
+/// length-scales, so that far from the data it knows nothing, as on the mug.
+fn narrow_bumps(x: &[f64]) -> Value {
+    if x[0] + x[2] > 1.3 {
+        return json!({"kind": "collision", "contacts": 2});
+    }
+    let bumps: f64 = [[0.3, 0.6, 0.4], [0.7, 0.3, 0.6]]
+        .iter()
+        .map(|c| {
+            let r2: f64 = x.iter().zip(c).map(|(a, b)| (a - b).powi(2)).sum();
+            (-r2 / 0.004).exp()
+        })
+        .sum();
+    let ripple = ((x[0] * 40.0).sin() * (x[1] * 37.0).cos()).abs();
+    json!({"kind": "quality", "value": 0.01 * bumps + 0.0005 * ripple})
+}
+
+/// The share of model-based trials on the boundary of `dims`-D studies of `outcome` (10
+/// initial-design trials, 40 model-based) with `settings` added, the `seeds` counted together.
+async fn boundary_share(
+    server: &TestServer,
+    name: &str,
+    dims: usize,
+    outcome: fn(&[f64]) -> Value,
+    settings: Value,
+    seeds: std::ops::RangeInclusive<u64>,
+) -> f64 {
+    let (mut boundary, mut model_based) = (0, 0);
+    for seed in seeds {
+        let parameters: Vec<Value> = (0..dims)
+            .map(|k| json!({"name": format!("x{k}"), "low": 0, "high": 1}))
+            .collect();
+        let mut create = json!({
+            "name": format!("{name}-{seed}"), "parameters": parameters,
+            "initial_design": 10, "budget": 50, "seed": seed,
+        });
+        for (k, v) in settings.as_object().unwrap() {
+            create[k] = v.clone();
+        }
+        let trials = run_study(server, create, outcome).await;
+        let acquired = trials
+            .iter()
+            .filter(|t| t.origin == TrialOrigin::Acquisition);
+        model_based += acquired.clone().count();
+        boundary += acquired.filter(|t| on_boundary(&t.unit)).count();
+    }
+    boundary as f64 / model_based as f64
+}
+
+/// The paper's absolute penalty on [`flat_penalised`] piles the suggestions onto the box
+/// boundary; the penalty scaled by the qualities seen (the default) does not. Both with the
+/// paper's zero prior mean, so that the penalty's scale alone differs.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_flat_penalised_landscape_no_longer_piles_onto_the_boundary() {
     let server = TestServer::start().await;
-    // Qualities up to 0.003 in a bump; collisions where a + b > 1.1, more contacts deeper in.
-    let outcome = |x: &[f64]| {
-        let depth = x[0] + x[1] - 1.1;
-        if depth > 0.0 {
-            json!({"kind": "collision", "contacts": 1 + (depth * 20.0) as u32})
-        } else {
-            let bump = (-((x[0] - 0.35).powi(2) + (x[1] - 0.4).powi(2)) / 0.02).exp();
-            json!({"kind": "quality", "value": 0.003 * bump})
-        }
-    };
-    let mut shares = Vec::new();
-    for scale in ["absolute", "qualities"] {
-        let (mut boundary, mut model_based) = (0, 0);
-        for seed in 1..=4 {
-            let create = json!({
-                "name": format!("flat-{scale}-{seed}"),
-                "parameters": [{"name": "a", "low": 0, "high": 1}, {"name": "b", "low": 0, "high": 1}],
-                "initial_design": 10, "budget": 50, "seed": seed,
-                "collision_penalty": {"scale": scale}
-            });
-            let trials = run_study(&server, create, outcome).await;
-            let acquired = trials
-                .iter()
-                .filter(|t| t.origin == TrialOrigin::Acquisition);
-            model_based += acquired.clone().count();
-            boundary += acquired.filter(|t| on_boundary(&t.unit)).count();
-        }
-        shares.push(boundary as f64 / model_based as f64);
-    }
-    eprintln!(
-        "boundary share: absolute {:.2}, scaled {:.2}",
-        shares[0], shares[1]
-    );
+    let zero_mean =
+        |scale: &str| json!({"collision_penalty": {"scale": scale}, "prior_mean_depth": 0});
+    let share = |name, settings| boundary_share(&server, name, 2, flat_penalised, settings, 1..=4);
+    let absolute = share("absolute", zero_mean("absolute")).await;
+    let scaled = share("scaled", zero_mean("qualities")).await;
+    eprintln!("boundary share: absolute {absolute:.2}, scaled {scaled:.2}");
     // Measured on seeds 1-7: absolute 0.33-0.70 per seed, scaled 0.07-0.12.
     assert!(
-        shares[0] >= 0.3,
-        "the absolute penalty's boundary share {:.2}",
-        shares[0]
+        absolute >= 0.3,
+        "the absolute penalty's boundary share {absolute:.2}"
     );
     assert!(
-        shares[1] <= 0.15,
-        "the scaled penalty's boundary share {:.2}",
-        shares[1]
+        scaled <= 0.15,
+        "the scaled penalty's boundary share {scaled:.2}"
     );
+    server.stop().await;
+}
+
+/// The bowl-shaped prior mean (the default depth) keeps the search off the boundary of
+/// [`narrow_bumps`], where with the paper's zero mean EI goes to the points farthest from the
+/// data, on the faces and corners.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_bowl_shaped_prior_mean_keeps_the_search_off_the_boundary() {
+    let server = TestServer::start().await;
+    let share = |name, settings| boundary_share(&server, name, 3, narrow_bumps, settings, 1..=4);
+    let zero = share("zero-mean", json!({"prior_mean_depth": 0})).await;
+    let bowl = share("bowl", json!({})).await;
+    eprintln!("boundary share: zero mean {zero:.2}, bowl {bowl:.2}");
+    // Measured on seeds 1-7, one at a time: zero mean 0.28-0.72, bowl 0.00-0.03.
+    assert!(zero >= 0.25, "the zero mean's boundary share {zero:.2}");
+    assert!(bowl <= 0.1, "the bowl's boundary share {bowl:.2}");
     server.stop().await;
 }
 

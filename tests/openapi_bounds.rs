@@ -226,6 +226,20 @@ async fn every_bound_the_server_checks_is_in_the_document() {
             s(),
         ),
         case(
+            &["prior_mean_depth"],
+            "/prior_mean_depth",
+            json!(10.5),
+            json!(10.0),
+            s(),
+        ),
+        case(
+            &["prior_mean_depth"],
+            "/prior_mean_depth",
+            json!(-0.5),
+            json!(0.0),
+            s(),
+        ),
+        case(
             &["hyperparameters", "particles"],
             "/hyperparameters/particles",
             json!(65),

@@ -77,9 +77,9 @@ pub fn wire_name<T: Serialize>(value: &T) -> String {
 /// the server's defaults apply.
 #[derive(clap::Args, Clone, Debug, Default, PartialEq)]
 pub struct EngineOptions {
-    /// The paper's set-up: absolute penalty, no separation from observed points (the
-    /// stagnation guard stays on, as in the paper's runs). The options below override single
-    /// settings.
+    /// The paper's set-up: absolute penalty, no separation from observed points, a zero prior
+    /// mean (the stagnation guard stays on, as in the paper's runs). The options below override
+    /// single settings.
     #[arg(long)]
     pub paper: bool,
     /// Collision penalty scale: qualities (the server's default) or absolute (the paper's).
@@ -98,14 +98,18 @@ pub struct EngineOptions {
     /// Observation noise (standard deviation, quality units; the server's default 1e-4).
     #[arg(long)]
     pub observation_noise: Option<f64>,
+    /// Depth of the model's bowl-shaped prior mean, in output standard deviations (the
+    /// server's default 1; 0 is the paper's zero mean).
+    #[arg(long)]
+    pub prior_mean_depth: Option<f64>,
 }
 
 impl EngineOptions {
     /// The settings these options give, on top of `create`.
     fn apply(&self, create: StudyCreate) -> StudyCreate {
-        let (scale, min_separation) = match self.paper {
-            true => (Some(PenaltyScale::Absolute), Some(0.0)),
-            false => (None, None),
+        let (scale, min_separation, prior_mean_depth) = match self.paper {
+            true => (Some(PenaltyScale::Absolute), Some(0.0), Some(0.0)),
+            false => (None, None, None),
         };
         let collision_penalty = create.collision_penalty.map(|p| CollisionPenalty {
             scale: self.penalty_scale.or(scale).or(p.scale),
@@ -117,6 +121,7 @@ impl EngineOptions {
             min_separation: self.min_separation.or(min_separation),
             stagnation_jump: self.stagnation_jump,
             observation_noise: self.observation_noise,
+            prior_mean_depth: self.prior_mean_depth.or(prior_mean_depth),
             ..create
         }
     }

@@ -165,6 +165,7 @@ impl From<wire::StudyCreate> for StudyRequest {
                 hyperparameters: r.hyperparameters.map(Into::into),
                 min_separation: r.min_separation,
                 stagnation_jump: r.stagnation_jump.map(|n| n as usize),
+                prior_mean_depth: r.prior_mean_depth,
                 seed: r.seed,
             },
             budget: r.budget.map(u64::from),
@@ -188,6 +189,7 @@ impl From<&StudyRecord> for wire::StudySettings {
             hyperparameters: (&s.hyperparameters).into(),
             min_separation: s.min_separation,
             stagnation_jump: s.stagnation_jump as u32,
+            prior_mean_depth: s.prior_mean_depth,
             seed: s.seed,
             lease_seconds: study.lease_seconds,
         }

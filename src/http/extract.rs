@@ -172,7 +172,7 @@ mod fuzz {
     use crate::wire;
 
     /// The field names of the API's request bodies, so that random objects hit real fields.
-    const KEYS: [&str; 24] = [
+    const KEYS: [&str; 25] = [
         "name",
         "parameters",
         "low",
@@ -193,6 +193,7 @@ mod fuzz {
         "particles",
         "burn_in",
         "min_separation",
+        "prior_mean_depth",
         "seed",
         "outcome",
         "kind",

@@ -85,6 +85,11 @@ pub fn apply(doc: &mut Value) {
         &["StudyCreate", "properties", "stagnation_jump"],
         json!({"minimum": 0, "maximum": bounds::STAGNATION_JUMP}),
     );
+    c(
+        doc,
+        &["StudyCreate", "properties", "prior_mean_depth"],
+        json!({"minimum": 0.0, "maximum": bounds::PRIOR_MEAN_DEPTH}),
+    );
     let lease = json!({"minimum": 1, "maximum": MAX_LEASE_SECONDS});
     c(
         doc,

@@ -3,7 +3,8 @@
 //! With K = k(X, X) + sigma_n^2 I = L L^T and alpha = K^-1 y:
 //! mu(x) = k(x, X) alpha, sigma^2(x) = k(x, x) - || L^-1 k(X, x) ||^2,
 //! log p(y | X) = -y^T alpha / 2 - sum_i log L_ii - n log(2 pi) / 2.
-//! Outputs are expected standardised by the caller; the prior mean is zero.
+//! Outputs are expected standardised by the caller. With a prior mean m (see [`PriorMean`]),
+//! the GP models y - m(X) and predicts m(x) + k(x, X) alpha.
 //!
 //! Predictions run [`LANES`] points at a time, vectorised across the points: the cross-kernel
 //! block, the mean and the forward substitution L v = k(X, x) are all loops over the points of
@@ -20,6 +21,7 @@ use faer::{Mat, MatRef, Par};
 use rayon::prelude::*;
 
 use super::kernel::{Matern52, PairwiseDifferences, matern_profile};
+use super::prior_mean::PriorMean;
 use super::simd::{Isa, multiversion};
 
 /// Relative jitters tried in turn when the Gram matrix is not numerically positive definite
@@ -56,6 +58,7 @@ pub struct GaussianProcess {
     chol_rows: Vec<f64>,
     alpha: Vec<f64>,
     log_likelihood: f64,
+    prior_mean: PriorMean,
 }
 
 /// The Gram matrix could not be factorised even with the largest jitter.
@@ -170,33 +173,41 @@ pub fn log_marginal_likelihood(
 }
 
 impl GaussianProcess {
-    /// Conditions the GP on rows of `x` (n x d) and outputs `y`.
+    /// Conditions a zero-mean GP on rows of `x` (n x d) and outputs `y`.
     pub fn fit(
         x: MatRef<'_, f64>,
         y: &[f64],
         kernel: Matern52,
         noise_variance: f64,
     ) -> Result<Self, NotPositiveDefinite> {
-        Self::fit_with(&PairwiseDifferences::new(x), x, y, kernel, noise_variance)
+        let diffs = PairwiseDifferences::new(x);
+        Self::fit_with(&diffs, x, y, kernel, noise_variance, PriorMean::ZERO)
     }
 
-    /// As [`Self::fit`], reusing precomputed pairwise differences of `x`.
+    /// Conditions the GP with `prior_mean` on rows of `x` and outputs `y`, reusing precomputed
+    /// pairwise differences of `x`. Its likelihood is that of the residuals y - m(X).
     pub fn fit_with(
         diffs: &PairwiseDifferences,
         x: MatRef<'_, f64>,
         y: &[f64],
         kernel: Matern52,
         noise_variance: f64,
+        prior_mean: PriorMean,
     ) -> Result<Self, NotPositiveDefinite> {
-        assert_eq!(x.nrows(), y.len(), "one output per input row");
-        let (chol_rows, alpha, log_likelihood) =
-            condition(diffs, y, &kernel, noise_variance, |chol, alpha, ll| {
-                let rows = (0..y.len())
+        let residuals = prior_mean.residuals(x, y);
+        let (chol_rows, alpha, log_likelihood) = condition(
+            diffs,
+            &residuals,
+            &kernel,
+            noise_variance,
+            |chol, alpha, ll| {
+                let rows = (0..residuals.len())
                     .flat_map(|i| (0..=i).map(move |j| (i, j)))
                     .map(|(i, j)| chol[(i, j)])
                     .collect::<Vec<f64>>();
                 (rows, alpha, ll)
-            })?;
+            },
+        )?;
         let factors = kernel.scale_factors();
         let x_scaled = (0..x.nrows())
             .flat_map(|i| (0..x.ncols()).map(move |k| (i, k)))
@@ -208,6 +219,7 @@ impl GaussianProcess {
             chol_rows,
             alpha,
             log_likelihood,
+            prior_mean,
         })
     }
 
@@ -225,7 +237,7 @@ impl GaussianProcess {
         self.predict_blocks(points, means, Some(variances));
     }
 
-    /// Posterior means alone: k(x, X) alpha, without the O(n^2) variance term.
+    /// Posterior means alone: m(x) + k(x, X) alpha, without the O(n^2) variance term.
     pub fn predict_mean(&self, points: MatRef<'_, f64>) -> Vec<f64> {
         let mut means = vec![0.0; points.nrows()];
         self.predict_blocks(points, &mut means, None);
@@ -282,6 +294,11 @@ impl GaussianProcess {
             }
             let (mu, var) = predict_block_on(isa, self, &block, &mut work, variances.is_some());
             means[start..start + len].copy_from_slice(&mu[..len]);
+            if !self.prior_mean.is_zero() {
+                for (c, mean) in means[start..start + len].iter_mut().enumerate() {
+                    *mean += self.prior_mean.at_row(points, first + start + c);
+                }
+            }
             if let Some(v) = variances.as_deref_mut() {
                 v[start..start + len].copy_from_slice(&var[..len]);
             }
@@ -526,6 +543,45 @@ mod tests {
             assert_eq!(chunks_of_32, portable, "{isa:?}, chunks of 32");
             assert_eq!(chunks_of_16, portable, "{isa:?}, chunks of 16");
         }
+    }
+
+    #[test]
+    fn a_prior_mean_is_interpolated_at_the_data_and_reverted_to_far_from_it() {
+        let x = Mat::from_fn(3, 2, |i, k| [[0.3, 0.4], [0.5, 0.5], [0.6, 0.7]][i][k]);
+        let y = [0.2, -0.1, 0.4];
+        let kernel = Matern52 {
+            length_scales: vec![0.05, 0.05],
+            signal_variance: 1.0,
+        };
+        let diffs = PairwiseDifferences::new(x.as_ref());
+        let bowl = PriorMean::bowl(2.0);
+        let gp =
+            GaussianProcess::fit_with(&diffs, x.as_ref(), &y, kernel.clone(), 1e-10, bowl).unwrap();
+        let (at_data, _) = gp.predict(x.as_ref());
+        for (m, v) in at_data.iter().zip(&y) {
+            assert!((m - v).abs() < 1e-6, "{m} against {v}");
+        }
+        let far = Mat::from_fn(2, 2, |i, k| [[0.0, 0.0], [1.0, 0.5]][i][k]);
+        let (means, _) = gp.predict(far.as_ref());
+        assert!((means[0] + 2.0).abs() < 1e-4, "a corner: {}", means[0]);
+        assert!(
+            (means[1] + 1.0).abs() < 1e-6,
+            "a face's centre: {}",
+            means[1]
+        );
+        let zero = PriorMean::ZERO;
+        let zero =
+            GaussianProcess::fit_with(&diffs, x.as_ref(), &y, kernel.clone(), 1e-10, zero).unwrap();
+        let plain = GaussianProcess::fit(x.as_ref(), &y, kernel, 1e-10).unwrap();
+        let bits = |gp: &GaussianProcess| {
+            let (m, v) = gp.predict(far.as_ref());
+            m.iter().chain(&v).map(|f| f.to_bits()).collect::<Vec<_>>()
+        };
+        assert_eq!(bits(&zero), bits(&plain), "the zero mean is the plain GP");
+        assert!(
+            gp.log_likelihood() != zero.log_likelihood(),
+            "the residuals' likelihood"
+        );
     }
 
     #[test]

@@ -11,6 +11,7 @@ pub mod lattice;
 pub mod maximise;
 pub mod mixture;
 pub mod normal;
+pub mod prior_mean;
 pub mod simd;
 pub mod slice;
 

@@ -322,6 +322,7 @@ mod tests {
         assert_eq!(s.min_separation, 0.0);
         assert_eq!(s.stagnation_jump, 0);
         assert_eq!(s.collision_penalty.scale, PenaltyScale::Absolute);
+        assert_eq!(s.prior_mean_depth, 0.0);
         assert_eq!((s.seed, s.initial_design), (7, 20));
         db.close().await;
     }
@@ -334,8 +335,9 @@ mod golden {
 
     /// The settings JSON the `studies.settings` column holds for today's defaults. A change to
     /// the settings types that changes this text breaks every stored study: it needs a
-    /// migration (as 0002 is for the fields it added), not an edit of this string.
-    const SETTINGS: &str = r#"{"strategy":"ubo","input_noise":[0.03,0.03],"sigma_point_k":1.0,"sigma_points":"unclipped","initial_design":20,"observation_noise":0.0001,"collision_penalty":{"enabled":true,"lambda":0.1,"scale":"qualities"},"hyperparameters":{"mode":"mcmc","particles":10,"burn_in":100,"sweeps":1},"min_separation":0.5,"stagnation_jump":20,"seed":7}"#;
+    /// migration (as 0002 and 0005 are for the fields they added) as well as an edit of
+    /// this string.
+    const SETTINGS: &str = r#"{"strategy":"ubo","input_noise":[0.03,0.03],"sigma_point_k":1.0,"sigma_points":"unclipped","initial_design":20,"observation_noise":0.0001,"collision_penalty":{"enabled":true,"lambda":0.1,"scale":"qualities"},"hyperparameters":{"mode":"mcmc","particles":10,"burn_in":100,"sweeps":1},"min_separation":0.5,"stagnation_jump":20,"prior_mean_depth":1.0,"seed":7}"#;
 
     /// The `studies.chain` column: the observation count and the particles' log
     /// hyperparameters, exact to the bit (serde_json's float_roundtrip).
@@ -348,7 +350,7 @@ mod golden {
         assert_eq!(super::to_json(&settings), SETTINGS);
         let read: EngineSettings = super::from_json(SETTINGS, "settings").unwrap();
         assert_eq!(read, settings);
-        let fixed = r#"{"strategy":"bo","input_noise":[0.05],"sigma_point_k":2.0,"sigma_points":"clipped","initial_design":5,"observation_noise":0.01,"collision_penalty":{"enabled":false,"lambda":0.3,"scale":"absolute"},"hyperparameters":{"mode":"fixed","length_scales":[0.2],"signal_variance":1.5},"min_separation":0.0,"stagnation_jump":0,"seed":18446744073709551615}"#;
+        let fixed = r#"{"strategy":"bo","input_noise":[0.05],"sigma_point_k":2.0,"sigma_points":"clipped","initial_design":5,"observation_noise":0.01,"collision_penalty":{"enabled":false,"lambda":0.3,"scale":"absolute"},"hyperparameters":{"mode":"fixed","length_scales":[0.2],"signal_variance":1.5},"min_separation":0.0,"stagnation_jump":0,"prior_mean_depth":0.0,"seed":18446744073709551615}"#;
         let read: EngineSettings = super::from_json(fixed, "settings").unwrap();
         assert_eq!(super::to_json(&read), fixed);
         let map = r#"{"mode":"map"}"#;

@@ -23,6 +23,7 @@ use crate::math::kernel::PairwiseDifferences;
 use crate::math::lattice::unscented_lattice_stage;
 use crate::math::maximise::{GlobalStage, MaximiserSettings, refine, to_matrix};
 use crate::math::mixture::Mixture;
+use crate::math::prior_mean::PriorMean;
 use crate::math::{mix_seed, seeded_rng};
 
 /// One modelled observation: a unit-cube point and its model target (quality, or penalised
@@ -183,6 +184,7 @@ struct Fitted {
     y: Vec<f64>,
     standardisation: Standardisation,
     noise_variance: f64,
+    prior_mean: PriorMean,
     thetas: Vec<Vec<f64>>,
     mixture: Mixture,
     incumbents: Incumbents,
@@ -494,10 +496,12 @@ impl Engine {
             .map(|v| (v - standardisation.mean) / standardisation.scale)
             .collect();
         let noise_variance = (self.settings.observation_noise / standardisation.scale).powi(2);
+        let prior_mean = PriorMean::bowl(self.settings.prior_mean_depth);
+        let residuals = prior_mean.residuals(x.as_ref(), &y);
         let diffs = PairwiseDifferences::new(x.as_ref());
         let posterior = Posterior {
             diffs: &diffs,
-            y: &y,
+            y: &residuals,
             noise_variance,
             prior: Prior::default(),
         };
@@ -505,7 +509,16 @@ impl Engine {
         let particles: Vec<GaussianProcess> = thetas
             .par_iter()
             .filter_map(|t| {
-                GaussianProcess::fit_with(&diffs, x.as_ref(), &y, kernel_of(t), noise_variance).ok()
+                let kernel = kernel_of(t);
+                GaussianProcess::fit_with(
+                    &diffs,
+                    x.as_ref(),
+                    &y,
+                    kernel,
+                    noise_variance,
+                    prior_mean,
+                )
+                .ok()
             })
             .collect();
         let mixture = Mixture::new(particles).ok_or(EngineError::NoParticle)?;
@@ -535,6 +548,7 @@ impl Engine {
             y,
             standardisation,
             noise_variance,
+            prior_mean,
             thetas,
             mixture,
             incumbents,
@@ -627,8 +641,16 @@ impl Fitted {
             .thetas
             .par_iter()
             .filter_map(|t| {
-                GaussianProcess::fit_with(&diffs, x.as_ref(), &y, kernel_of(t), self.noise_variance)
-                    .ok()
+                let kernel = kernel_of(t);
+                GaussianProcess::fit_with(
+                    &diffs,
+                    x.as_ref(),
+                    &y,
+                    kernel,
+                    self.noise_variance,
+                    self.prior_mean,
+                )
+                .ok()
             })
             .collect();
         Mixture::new(particles).ok_or(EngineError::NoParticle)

@@ -89,6 +89,10 @@ pub struct EngineSettings {
     /// many consecutive model-based results that differ from the previous result by less than the
     /// observation noise, the next point is uniformly random. 0 turns it off.
     pub stagnation_jump: usize,
+    /// The depth of the GP's bowl-shaped prior mean, in standard deviations of the outputs:
+    /// the mean falls from 0 at the box's centre to -depth at its corners (see
+    /// [`crate::math::prior_mean`]); 0 is the paper's zero mean.
+    pub prior_mean_depth: f64,
     pub seed: u64,
 }
 
@@ -98,11 +102,16 @@ pub const DEFAULT_MIN_SEPARATION: f64 = 0.5;
 /// Default of [`EngineSettings::stagnation_jump`]: BayesOpt's `force_jump` default.
 pub const DEFAULT_STAGNATION_JUMP: usize = 20;
 
+/// Default of [`EngineSettings::prior_mean_depth`], chosen on the grasp experiment (see the
+/// README's "The engine's choices").
+pub const DEFAULT_PRIOR_MEAN_DEPTH: f64 = 1.0;
+
 impl EngineSettings {
     /// This product's defaults for a `dims`-dimensional study: the paper's method (UEI, the
     /// unscented incumbent, MCMC hyperparameters, unclipped sigma points, the collision
-    /// penalty's shape, the reference library's stagnation guard) with the two changes that stop
-    /// it wasting trials: suggestions kept apart, and the penalty scaled by the qualities seen.
+    /// penalty's shape, the reference library's stagnation guard) with the three changes that
+    /// stop it wasting trials: suggestions kept apart, the penalty scaled by the qualities seen,
+    /// and a prior mean that falls towards the box's faces.
     pub fn defaults(dims: usize, strategy: Strategy, seed: u64) -> Self {
         Self {
             strategy,
@@ -115,12 +124,13 @@ impl EngineSettings {
             hyperparameters: Hyperparameters::default(),
             min_separation: DEFAULT_MIN_SEPARATION,
             stagnation_jump: DEFAULT_STAGNATION_JUMP,
+            prior_mean_depth: DEFAULT_PRIOR_MEAN_DEPTH,
             seed,
         }
     }
 
     /// The paper's set-up as its runs had it: the absolute penalty, no separation beyond
-    /// distinct pending points, and BayesOpt's default stagnation guard.
+    /// distinct pending points, a zero prior mean, and BayesOpt's default stagnation guard.
     pub fn paper(dims: usize, strategy: Strategy, seed: u64) -> Self {
         Self {
             collision_penalty: CollisionPenalty {
@@ -128,6 +138,7 @@ impl EngineSettings {
                 ..CollisionPenalty::default()
             },
             min_separation: 0.0,
+            prior_mean_depth: 0.0,
             ..Self::defaults(dims, strategy, seed)
         }
     }
@@ -164,6 +175,9 @@ pub mod bounds {
     pub const MIN_SEPARATION: f64 = 10.0;
     /// The stagnation guard's limit: at most the trials a study may hold.
     pub const STAGNATION_JUMP: usize = crate::study::counts::MAX_TRIALS as usize;
+    /// The prior mean's depth, in output standard deviations: at 10 a corner is believed worse
+    /// than any quality seen by far more than the qualities spread; deeper says nothing more.
+    pub const PRIOR_MEAN_DEPTH: f64 = 10.0;
     /// Fixed length-scales in unit-cube units: from a thousandth of the range to a thousand
     /// ranges (the MCMC's own range is 0.005 to 20).
     pub const LENGTH_SCALE: (f64, f64) = (1e-3, 1e3);
@@ -274,6 +288,12 @@ pub fn validate(dims: usize, s: &EngineSettings) -> Result<(), SettingsError> {
         0,
         bounds::STAGNATION_JUMP,
     )?;
+    within(
+        "/prior_mean_depth",
+        s.prior_mean_depth,
+        0.0,
+        bounds::PRIOR_MEAN_DEPTH,
+    )?;
     match &s.hyperparameters {
         Hyperparameters::Mcmc {
             particles,
@@ -349,6 +369,7 @@ pub struct SettingsRequest {
     pub hyperparameters: Option<HyperparametersRequest>,
     pub min_separation: Option<f64>,
     pub stagnation_jump: Option<usize>,
+    pub prior_mean_depth: Option<f64>,
     pub seed: Option<u64>,
 }
 
@@ -401,6 +422,9 @@ impl EngineSettings {
             hyperparameters,
             min_separation: request.min_separation.unwrap_or(defaults.min_separation),
             stagnation_jump: request.stagnation_jump.unwrap_or(defaults.stagnation_jump),
+            prior_mean_depth: request
+                .prior_mean_depth
+                .unwrap_or(defaults.prior_mean_depth),
             ..defaults
         };
         validate(dims, &settings)?;

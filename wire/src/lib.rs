@@ -153,6 +153,12 @@ pub struct StudyCreate {
     /// random; default 20, 0 turns it off.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stagnation_jump: Option<u32>,
+    /// The depth of the model's bowl-shaped prior mean, in standard deviations of the
+    /// observed values: 0 at the box's centre, falling to -depth at its corners, so that far
+    /// from every observation the interior is believed better than the faces; default 1, 0 is
+    /// the paper's zero mean.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prior_mean_depth: Option<f64>,
     /// Seed of every random choice of the study; drawn at random when absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub seed: Option<u64>,
@@ -180,6 +186,7 @@ impl StudyCreate {
             hyperparameters: None,
             min_separation: None,
             stagnation_jump: None,
+            prior_mean_depth: None,
             seed: None,
             metadata: None,
         }
@@ -200,6 +207,7 @@ pub struct StudySettings {
     pub hyperparameters: Hyperparameters,
     pub min_separation: f64,
     pub stagnation_jump: u32,
+    pub prior_mean_depth: f64,
     pub seed: u64,
     /// Seconds an asked trial is held without a heartbeat.
     pub lease_seconds: u32,

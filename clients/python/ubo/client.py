@@ -121,7 +121,7 @@ class Client:
         ``strategy`` (``"ubo"`` or ``"bo"``), ``budget``, ``initial_design``, ``input_noise``,
         ``sigma_point_k``, ``sigma_points``, ``lease_seconds``, ``collision_penalty``,
         ``observation_noise``, ``hyperparameters``, ``min_separation``, ``stagnation_jump``,
-        ``seed``, ``metadata``. Unknown or invalid ones raise :class:`ubo.InvalidRequestError`.
+        ``prior_mean_depth``, ``seed``, ``metadata``. Unknown or invalid ones raise :class:`ubo.InvalidRequestError`.
         Not retried.
         """
         body: Dict[str, Any] = {"name": name, "parameters": parameters_json(parameters)}
