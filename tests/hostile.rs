@@ -618,3 +618,44 @@ async fn long_engine_calls_stop_at_their_limit_and_at_sigterm(backend: Backend) 
     let again = Binary::start(&db, &[]).await;
     assert_eq!(snapshot(&again).await, before);
 }
+
+on_both_backends!(imports_arriving_together_stop_at_the_trial_cap, #[tokio::test(flavor = "multi_thread", worker_threads = 2)]);
+
+/// A study holds at most 1000 trials: imports sent together to a nearly full study store
+/// exactly the trials that fit, and the others get 409 `study-full`.
+async fn imports_arriving_together_stop_at_the_trial_cap(backend: Backend) {
+    let dir = tempfile::tempdir().unwrap();
+    let db = backend.fresh_db(dir.path()).await;
+    let server = Binary::start(&db, &[]).await;
+    let s: Study = server
+        .post(
+            "/v1/studies",
+            serde_json::from_str(&study(json!({}))).unwrap(),
+        )
+        .await;
+    let path = format!("/v1/studies/{}/trials", s.id);
+    let import = |i: usize| json!({"parameters": {"x": (i as f64 * 0.618_034) % 1.0}, "outcome": {"kind": "quality", "value": 0.5}});
+    for i in 0..990 {
+        let _: Value = server.post(&path, import(i)).await;
+    }
+    let mut together = tokio::task::JoinSet::new();
+    for i in 990..1020 {
+        let client = server.client.clone();
+        let (url, body) = (client.url(&path), import(i));
+        together.spawn(async move {
+            let response = client.http().post(url).json(&body).send().await.unwrap();
+            let status = response.status().as_u16();
+            let problem = serde_json::from_str::<Problem>(&response.text().await.unwrap()).ok();
+            (status, problem.map(|p| p.kind))
+        });
+    }
+    let answers = together.join_all().await;
+    let stored = answers.iter().filter(|(status, _)| *status == 201).count();
+    let full = answers
+        .iter()
+        .filter(|(status, kind)| *status == 409 && kind.as_deref() == Some("/problems/study-full"))
+        .count();
+    assert_eq!((stored, full), (10, 20), "{answers:?}");
+    let study: Study = server.get(&format!("/v1/studies/{}", s.id)).await;
+    assert_eq!(study.progress.total, 1000);
+}

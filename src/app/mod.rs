@@ -421,7 +421,9 @@ impl StudyService {
         Ok((study, view))
     }
 
-    /// Adds a finished trial at a point given in the user's units (tell without ask).
+    /// Adds a finished trial at a point given in the user's units (tell without ask). Like
+    /// an ask, it holds the study from counting its trials to storing the new one, so that
+    /// concurrent imports and asks cannot take it past [`MAX_TRIALS`].
     pub async fn import(
         &self,
         id: Id,
@@ -431,8 +433,11 @@ impl StudyService {
         let study = self.study(id).await?;
         let point = unit_point(&study.space, parameters, "/parameters")?;
         let outcome = checked(outcome, "/outcome")?;
+        let slot = self.engines.slot(id);
+        let _slot = slot.lock().await;
+        let lock = self.db.lock_study(id).await?;
         check_room(id, &self.db.counts(id).await?, 1)?;
-        let trial = self.db.import(id, &point, &outcome).await?;
+        let trial = self.db.import(lock, &point, &outcome).await?;
         let view = self.view(&study, trial).await?;
         Ok((study, view))
     }

@@ -221,17 +221,19 @@ impl Db {
         records(rows)
     }
 
-    /// Stores a trial told without ask. `point` is in the unit cube.
+    /// Stores a trial told without ask under the study's `lock` (taken before its trials were
+    /// counted), and releases it. `point` is in the unit cube.
     pub async fn import(
         &self,
-        study_id: Id,
+        lock: StudyLock,
         point: &[f64],
         outcome: &Outcome,
     ) -> Result<TrialRecord> {
+        let study_id = lock.study_id;
         let columns = OutcomeColumns::of(outcome);
         let row: TrialRow = with_backend!(self, |pools, d| {
             // Under the study's lock: the trials of a study commit in id order.
-            let mut tx = d::begin_locked(pools, study_id).await?;
+            let mut tx = d::writer(pools, lock).await?;
             let row = sqlx::query_as(concat!(
                 "INSERT INTO trials (study_id, state, origin, point, outcome, quality, contacts,
                                      reason, finished_at)
