@@ -94,19 +94,23 @@ fn study(extra: Value) -> String {
     s.to_string()
 }
 
+/// A server on a fresh database of `backend` holding one study of [`study`]`(extra)`; the
+/// directory (a SQLite database's) must outlive the server.
+async fn serving_one_study(backend: Backend, extra: Value) -> (tempfile::TempDir, Binary, Study) {
+    let dir = tempfile::tempdir().unwrap();
+    let db = backend.fresh_db(dir.path()).await;
+    let server = Binary::start(&db, &[]).await;
+    let created: Study = server
+        .post("/v1/studies", serde_json::from_str(&study(extra)).unwrap())
+        .await;
+    (dir, server, created)
+}
+
 on_both_backends!(unbounded_settings_names_and_bodies_are_refused_and_change_nothing, #[tokio::test(flavor = "multi_thread", worker_threads = 2)]);
 
 /// Cases 1 to 3 and 6: settings, bounds, names and bodies beyond what the server takes.
 async fn unbounded_settings_names_and_bodies_are_refused_and_change_nothing(backend: Backend) {
-    let dir = tempfile::tempdir().unwrap();
-    let db = backend.fresh_db(dir.path()).await;
-    let server = Binary::start(&db, &[]).await;
-    let kept: Study = server
-        .post(
-            "/v1/studies",
-            serde_json::from_str(&study(json!({"initial_design": 2}))).unwrap(),
-        )
-        .await;
+    let (_dir, server, kept) = serving_one_study(backend, json!({"initial_design": 2})).await;
     let before = snapshot(&server).await;
     let s = "/v1/studies";
     let cases: Vec<(Value, &str)> = vec![
@@ -304,15 +308,7 @@ on_both_backends!(qualities_the_model_cannot_represent_are_refused, #[tokio::tes
 /// Case 4: qualities whose squares overflow are refused with the usable range; nothing stored
 /// moves, and the model stays finite.
 async fn qualities_the_model_cannot_represent_are_refused(backend: Backend) {
-    let dir = tempfile::tempdir().unwrap();
-    let db = backend.fresh_db(dir.path()).await;
-    let server = Binary::start(&db, &[]).await;
-    let s: Study = server
-        .post(
-            "/v1/studies",
-            serde_json::from_str(&study(json!({"initial_design": 3}))).unwrap(),
-        )
-        .await;
+    let (_dir, server, s) = serving_one_study(backend, json!({"initial_design": 3})).await;
     let asked: Value = server
         .post(&format!("/v1/studies/{}/ask", s.id), json!({"count": 3}))
         .await;
@@ -624,15 +620,7 @@ on_both_backends!(imports_arriving_together_stop_at_the_trial_cap, #[tokio::test
 /// A study holds at most 1000 trials: imports sent together to a nearly full study store
 /// exactly the trials that fit, and the others get 409 `study-full`.
 async fn imports_arriving_together_stop_at_the_trial_cap(backend: Backend) {
-    let dir = tempfile::tempdir().unwrap();
-    let db = backend.fresh_db(dir.path()).await;
-    let server = Binary::start(&db, &[]).await;
-    let s: Study = server
-        .post(
-            "/v1/studies",
-            serde_json::from_str(&study(json!({}))).unwrap(),
-        )
-        .await;
+    let (_dir, server, s) = serving_one_study(backend, json!({})).await;
     let path = format!("/v1/studies/{}/trials", s.id);
     let import = |i: usize| json!({"parameters": {"x": (i as f64 * 0.618_034) % 1.0}, "outcome": {"kind": "quality", "value": 0.5}});
     for i in 0..990 {

@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 
-use faer::Mat;
+use faer::{Mat, MatRef};
 use rand::RngExt;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -506,22 +506,14 @@ impl Engine {
             prior: Prior::default(),
         };
         let thetas = self.hyperparameters(&posterior, n)?;
-        let particles: Vec<GaussianProcess> = thetas
-            .par_iter()
-            .filter_map(|t| {
-                let kernel = kernel_of(t);
-                GaussianProcess::fit_with(
-                    &diffs,
-                    x.as_ref(),
-                    &y,
-                    kernel,
-                    noise_variance,
-                    prior_mean,
-                )
-                .ok()
-            })
-            .collect();
-        let mixture = Mixture::new(particles).ok_or(EngineError::NoParticle)?;
+        let conditioned = Conditioned {
+            diffs: &diffs,
+            x: x.as_ref(),
+            y: &y,
+            noise_variance,
+            prior_mean,
+        };
+        let mixture = conditioned.mixture(&thetas)?;
 
         let observed_best = argmax(&raw);
         let u = mixture.unscented_mean(x.as_ref(), &self.sigma);
@@ -636,18 +628,41 @@ impl Fitted {
             if i < n { self.x[(i, k)] } else { p[(i - n, k)] }
         });
         let y: Vec<f64> = self.y.iter().copied().chain(believed).collect();
-        let diffs = PairwiseDifferences::new(x.as_ref());
-        let particles: Vec<GaussianProcess> = self
-            .thetas
+        let conditioned = Conditioned {
+            diffs: &PairwiseDifferences::new(x.as_ref()),
+            x: x.as_ref(),
+            y: &y,
+            noise_variance: self.noise_variance,
+            prior_mean: self.prior_mean,
+        };
+        conditioned.mixture(&self.thetas)
+    }
+}
+
+/// A data set as every particle's GP sees it (standardised outputs, their pairwise
+/// differences, the noise and the prior mean).
+struct Conditioned<'a> {
+    diffs: &'a PairwiseDifferences,
+    x: MatRef<'a, f64>,
+    y: &'a [f64],
+    noise_variance: f64,
+    prior_mean: PriorMean,
+}
+
+impl Conditioned<'_> {
+    /// The mixture of one GP per hyperparameter sample in `thetas`, fitted in parallel; a
+    /// sample whose Gram matrix cannot be factorised is left out.
+    fn mixture(&self, thetas: &[Vec<f64>]) -> Result<Mixture, EngineError> {
+        let particles: Vec<GaussianProcess> = thetas
             .par_iter()
             .filter_map(|t| {
-                let kernel = kernel_of(t);
+                let (kernel, noise) = (kernel_of(t), self.noise_variance);
                 GaussianProcess::fit_with(
-                    &diffs,
-                    x.as_ref(),
-                    &y,
+                    self.diffs,
+                    self.x,
+                    self.y,
                     kernel,
-                    self.noise_variance,
+                    noise,
                     self.prior_mean,
                 )
                 .ok()
