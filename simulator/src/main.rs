@@ -136,8 +136,9 @@ enum Cmd {
     /// The paper's experiments (Table 1, Figures 2-4, best grasps): four configurations on
     /// three objects, many runs each, against a ubo server (started in-process by default).
     Experiment(grasp_sim::experiment::Args),
-    /// Starts a server, runs one 3-D UBO-CP study on the mug, prints the best grasp and
-    /// writes its picture and the convergence plot.
+    /// Starts a server, runs 3-D UBO and 3-D BO with the collision penalty on one object (the
+    /// mug by default) from the same initial design, prints both final grasps side by side and
+    /// writes one picture of both and one convergence plot of both runs.
     Demo(grasp_sim::demo::Args),
 }
 

@@ -31,12 +31,29 @@ const JITTERS: [f64; 5] = [0.0, 1e-10, 1e-8, 1e-6, 1e-4];
 /// The smallest accepted Cholesky pivot, relative to the signal variance.
 const MIN_PIVOT: f64 = 1e-12;
 
+/// The relative (and, times s2, absolute) widening of a variance bound. The exact variance's
+/// rounding error grows with n and K's condition number (at most about 1e6 for L here, by
+/// [`MIN_PIVOT`]): at n = 1000, about 1e-7 s2.
+const VARIANCE_BOUND_MARGIN: f64 = 1e-6;
+
 /// Points predicted together (the width of the vectorised loops).
 const LANES: usize = 32;
 
 /// Points one parallel prediction task takes: eight blocks of [`LANES`] (about 0.15 ms at
 /// n = 160), so that tasks cost little to schedule and blocks are the same as in one pass.
 const TASK_POINTS: usize = 8 * LANES;
+
+/// What a prediction computes besides the means.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Spread {
+    /// Nothing: the variances are returned as zeros.
+    None,
+    /// The posterior variances.
+    Variance,
+    /// Upper bounds of them without the forward substitution (see
+    /// [`GaussianProcess::predict_with_variance_bounds`]).
+    VarianceBound,
+}
 
 /// One value per point of a block, aligned to a cache line (64 bytes, also the width of an
 /// AVX-512 register) so that no vector load or store splits a cache line.
@@ -234,7 +251,25 @@ impl GaussianProcess {
     /// Posterior means and variances of the latent function at the rows of `points`,
     /// written into `means` and `variances` (one entry per row).
     pub fn predict_into(&self, points: MatRef<'_, f64>, means: &mut [f64], variances: &mut [f64]) {
-        self.predict_blocks(points, means, Some(variances));
+        self.predict_blocks(points, means, Some((variances, Spread::Variance)));
+    }
+
+    /// Posterior means, and upper bounds of the posterior variances at a fraction of their cost
+    /// (no O(n^2) forward substitution). Conditioning on fewer points leaves at least as much
+    /// variance, so the variance given the one training point j with the largest k(x, x_j)^2,
+    /// s2 - k(x, x_j)^2 / K_jj (K_jj = L_00^2, the same for every j), bounds the variance given
+    /// all of them. The bound is widened by [`VARIANCE_BOUND_MARGIN`] of itself and of s2, far
+    /// more than the rounding of either computation. The means are the bits of
+    /// [`Self::predict`]'s.
+    pub fn predict_with_variance_bounds(&self, points: MatRef<'_, f64>) -> (Vec<f64>, Vec<f64>) {
+        let mut means = vec![0.0; points.nrows()];
+        let mut bounds = vec![0.0; points.nrows()];
+        self.predict_blocks(
+            points,
+            &mut means,
+            Some((&mut bounds, Spread::VarianceBound)),
+        );
+        (means, bounds)
     }
 
     /// Posterior means alone: m(x) + k(x, X) alpha, without the O(n^2) variance term.
@@ -251,18 +286,18 @@ impl GaussianProcess {
         &self,
         points: MatRef<'_, f64>,
         means: &mut [f64],
-        variances: Option<&mut [f64]>,
+        variances: Option<(&mut [f64], Spread)>,
     ) {
         if points.nrows() <= TASK_POINTS {
             return self.predict_rows(points, 0, means, variances);
         }
         match variances {
-            Some(variances) => means
+            Some((variances, spread)) => means
                 .par_chunks_mut(TASK_POINTS)
                 .zip(variances.par_chunks_mut(TASK_POINTS))
                 .enumerate()
                 .for_each(|(task, (mu, var))| {
-                    self.predict_rows(points, task * TASK_POINTS, mu, Some(var))
+                    self.predict_rows(points, task * TASK_POINTS, mu, Some((var, spread)))
                 }),
             None => means
                 .par_chunks_mut(TASK_POINTS)
@@ -277,9 +312,12 @@ impl GaussianProcess {
         points: MatRef<'_, f64>,
         first: usize,
         means: &mut [f64],
-        mut variances: Option<&mut [f64]>,
+        mut variances: Option<(&mut [f64], Spread)>,
     ) {
         let (m, d) = (means.len(), points.ncols());
+        let spread = variances
+            .as_ref()
+            .map_or(Spread::None, |(_, spread)| *spread);
         let mut block = vec![Lanes::ZERO; d];
         let mut work = vec![Lanes::ZERO; self.alpha.len()];
         let isa = Isa::widest();
@@ -292,14 +330,14 @@ impl GaussianProcess {
                     *v = points[(first + start + c.min(len - 1), k)] * factor;
                 }
             }
-            let (mu, var) = predict_block_on(isa, self, &block, &mut work, variances.is_some());
+            let (mu, var) = predict_block_on(isa, self, &block, &mut work, spread);
             means[start..start + len].copy_from_slice(&mu[..len]);
             if !self.prior_mean.is_zero() {
                 for (c, mean) in means[start..start + len].iter_mut().enumerate() {
                     *mean += self.prior_mean.at_row(points, first + start + c);
                 }
             }
-            if let Some(v) = variances.as_deref_mut() {
+            if let Some((v, _)) = variances.as_mut() {
                 v[start..start + len].copy_from_slice(&var[..len]);
             }
         }
@@ -317,8 +355,9 @@ impl GaussianProcess {
 /// Means and variances at a block of points given by their scaled coordinates
 /// (`block[k].0[c]` is coordinate k of point c): k_c = k(X, x_c), mu_c = k_c . alpha, then
 /// v_c = L^-1 k_c by forward substitution and sigma_c^2 = s2 - |v_c|^2 (floored at 1e-12 s2).
-/// `work` (one row per training point) holds k and then v. Without `variance` the substitution
-/// is skipped and the variances are returned as zeros.
+/// `work` (one row per training point) holds k and then v. Without a variance (`spread`) the
+/// substitution is skipped and the variances are returned as zeros; for a variance bound it is
+/// skipped too (see [`GaussianProcess::predict_with_variance_bounds`]).
 ///
 /// The pair step of the substitution runs over the block's points in chunks of `CHUNK`, so that
 /// its 2 x `CHUNK` accumulators stay in registers (see [`predict_block_on`]); each point's sums
@@ -328,7 +367,7 @@ fn predict_block<const CHUNK: usize>(
     gp: &GaussianProcess,
     block: &[Lanes],
     work: &mut [Lanes],
-    variance: bool,
+    spread: Spread,
 ) -> ([f64; LANES], [f64; LANES]) {
     let d = block.len();
     let s2 = gp.kernel.signal_variance;
@@ -353,8 +392,23 @@ fn predict_block<const CHUNK: usize>(
         }
     }
 
-    if !variance {
-        return (mean, [0.0; LANES]);
+    match spread {
+        Spread::None => return (mean, [0.0; LANES]),
+        Spread::VarianceBound => {
+            let mut largest = [0.0f64; LANES];
+            for row in work.iter() {
+                for (m, k) in largest.iter_mut().zip(&row.0) {
+                    *m = m.max(k * k);
+                }
+            }
+            let diagonal = gp.chol_rows[0] * gp.chol_rows[0];
+            let bound = largest.map(|m| {
+                let single = s2 - m / diagonal;
+                single.mul_add(1.0 + VARIANCE_BOUND_MARGIN, VARIANCE_BOUND_MARGIN * s2)
+            });
+            return (mean, bound);
+        }
+        Spread::Variance => {}
     }
     // Rows of L are solved in pairs: both rows' sums over the rows solved before them read each
     // solved row once (eight independent chains of multiply-adds instead of four), and each
@@ -427,12 +481,12 @@ fn predict_block_on(
     gp: &GaussianProcess,
     block: &[Lanes],
     work: &mut [Lanes],
-    variance: bool,
+    spread: Spread,
 ) -> ([f64; LANES], [f64; LANES]) {
     if isa == Isa::Avx512 {
-        predict_block_in_chunks_of_32(isa, gp, block, work, variance)
+        predict_block_in_chunks_of_32(isa, gp, block, work, spread)
     } else {
-        predict_block_in_chunks_of_16(isa, gp, block, work, variance)
+        predict_block_in_chunks_of_16(isa, gp, block, work, spread)
     }
 }
 
@@ -442,7 +496,7 @@ multiversion! {
         gp: &GaussianProcess,
         block: &[Lanes],
         work: &mut [Lanes],
-        variance: bool,
+        spread: Spread,
     ) -> ([f64; LANES], [f64; LANES]) => predict_block::<32>;
 }
 
@@ -452,7 +506,7 @@ multiversion! {
         gp: &GaussianProcess,
         block: &[Lanes],
         work: &mut [Lanes],
-        variance: bool,
+        spread: Spread,
     ) -> ([f64; LANES], [f64; LANES]) => predict_block::<16>;
 }
 
@@ -536,12 +590,40 @@ mod tests {
             })
             .collect();
         let mut work = vec![Lanes::ZERO; 45];
-        let portable = predict_block::<LANES>(&gp, &block, &mut work, true);
-        for isa in Isa::available() {
-            let chunks_of_32 = predict_block_in_chunks_of_32(isa, &gp, &block, &mut work, true);
-            let chunks_of_16 = predict_block_in_chunks_of_16(isa, &gp, &block, &mut work, true);
-            assert_eq!(chunks_of_32, portable, "{isa:?}, chunks of 32");
-            assert_eq!(chunks_of_16, portable, "{isa:?}, chunks of 16");
+        for spread in [Spread::None, Spread::Variance, Spread::VarianceBound] {
+            let portable = predict_block::<LANES>(&gp, &block, &mut work, spread);
+            for isa in Isa::available() {
+                let chunks_of_32 =
+                    predict_block_in_chunks_of_32(isa, &gp, &block, &mut work, spread);
+                let chunks_of_16 =
+                    predict_block_in_chunks_of_16(isa, &gp, &block, &mut work, spread);
+                assert_eq!(chunks_of_32, portable, "{isa:?}, {spread:?}, chunks of 32");
+                assert_eq!(chunks_of_16, portable, "{isa:?}, {spread:?}, chunks of 16");
+            }
+        }
+    }
+
+    /// The variance bounds lie above the variances, and near the data (where one training
+    /// point explains most of the variance) not far above; the means are the same bits.
+    #[test]
+    fn variance_bounds_bound_the_variances() {
+        let kernel = Matern52 {
+            length_scales: vec![0.2, 0.3, 0.25],
+            signal_variance: 1.7,
+        };
+        let x = Mat::from_fn(60, 3, |i, j| ((i * 13 + j * 7) % 31) as f64 / 31.0);
+        let y: Vec<f64> = (0..60).map(|i| (i as f64 * 0.9).cos()).collect();
+        for noise in [1e-8, 1e-2] {
+            let gp = GaussianProcess::fit(x.as_ref(), &y, kernel.clone(), noise).unwrap();
+            let p = Mat::from_fn(700, 3, |i, j| ((i * 37 + j * 17) % 101) as f64 / 100.0);
+            let (mu, var) = gp.predict(p.as_ref());
+            let (bound_mu, bound) = gp.predict_with_variance_bounds(p.as_ref());
+            assert_eq!(bound_mu, mu);
+            for (v, b) in var.iter().zip(&bound) {
+                assert!(b >= v && *b <= 1.7 * (1.0 + 2e-6), "{b} against {v}");
+            }
+            let (_, at_data) = gp.predict_with_variance_bounds(x.as_ref());
+            assert!(at_data.iter().all(|b| *b < noise + 1e-5), "{at_data:?}");
         }
     }
 

@@ -4,6 +4,13 @@
 //! every sigma point of a node is itself a node (its axis neighbour). EI evaluated once on the
 //! lattice plus a one-node margin therefore gives UEI at every interior node: about one EI
 //! evaluation per UEI value instead of 2d + 1 (paper eq. 7 is unchanged, only shared).
+//!
+//! Most nodes are nowhere near the maximum, and only the best few start the local stage. So
+//! the lattice is first screened with upper bounds of EI, which cost the cross-kernel values and
+//! the means but not the forward substitution (see
+//! [`Mixture::expected_improvement_bound`]); [`GlobalStage::settle`] then asks for exact values
+//! only where a bound could reach a start, and the starts, their values and the suggestion are
+//! the bits that exact values everywhere give.
 
 use faer::Mat;
 use rand::{Rng, RngExt};
@@ -12,18 +19,82 @@ use super::acquisition::SigmaPoints;
 use super::maximise::GlobalStage;
 use super::mixture::Mixture;
 
-/// A global stage of UEI values at the nodes of a fresh sigma lattice, if one fits in
-/// `max_evaluations` EI evaluations.
-pub fn unscented_lattice_stage<R: Rng>(
-    mixture: &Mixture,
-    sigma: &SigmaPoints,
+/// UEI on a fresh sigma lattice, screened: EI at the evaluation points is an upper bound until
+/// [`Self::exact`] computes it.
+pub struct ScreenedLattice<'a> {
+    mixture: &'a Mixture,
+    sigma: &'a SigmaPoints,
     incumbent: f64,
-    max_evaluations: usize,
-    rng: &mut R,
-) -> Option<GlobalStage> {
-    let lattice = SigmaLattice::new(sigma, max_evaluations, rng)?;
-    let ei = mixture.expected_improvement(lattice.evaluation_points(sigma).as_ref(), incumbent);
-    Some(lattice.unscented(sigma, &ei))
+    lattice: SigmaLattice,
+    points: Mat<f64>,
+    ei: Vec<f64>,
+    exact: Vec<bool>,
+}
+
+impl<'a> ScreenedLattice<'a> {
+    /// The screened lattice for UEI over `incumbent`, if a lattice fits in `max_evaluations`
+    /// EI evaluations.
+    pub fn new<R: Rng>(
+        mixture: &'a Mixture,
+        sigma: &'a SigmaPoints,
+        incumbent: f64,
+        max_evaluations: usize,
+        rng: &mut R,
+    ) -> Option<Self> {
+        let lattice = SigmaLattice::new(sigma, max_evaluations, rng)?;
+        let points = lattice.evaluation_points(sigma);
+        let ei = mixture.expected_improvement_bound(points.as_ref(), incumbent);
+        let exact = vec![false; ei.len()];
+        Some(Self {
+            mixture,
+            sigma,
+            incumbent,
+            lattice,
+            points,
+            ei,
+            exact,
+        })
+    }
+
+    /// The interior nodes with their UEI bounds (a node's value is exact once all the EI
+    /// values it combines are). Node `i` of the lattice is point `i` of the stage.
+    pub fn stage(&self) -> GlobalStage {
+        self.lattice.unscented(self.sigma, &self.ei, &self.exact)
+    }
+
+    /// Exact UEI at the interior nodes `nodes` (indices into [`Self::stage`]), computing EI
+    /// exactly at the evaluation points of their sigma points that still hold bounds.
+    pub fn exact(&mut self, nodes: &[usize]) -> Vec<f64> {
+        let strides = self.lattice.strides();
+        let flats: Vec<usize> = nodes
+            .iter()
+            .map(|&i| self.lattice.flat(i, &strides))
+            .collect();
+        let mut needed: Vec<usize> = flats
+            .iter()
+            .flat_map(|&flat| SigmaLattice::stencil(flat, &strides))
+            .filter(|&e| !self.exact[e])
+            .collect();
+        needed.sort_unstable();
+        needed.dedup();
+        if !needed.is_empty() {
+            let rows = Mat::from_fn(needed.len(), self.points.ncols(), |r, k| {
+                self.points[(needed[r], k)]
+            });
+            let ei = self
+                .mixture
+                .expected_improvement(rows.as_ref(), self.incumbent);
+            for (e, v) in needed.into_iter().zip(ei) {
+                self.ei[e] = v;
+                self.exact[e] = true;
+            }
+        }
+        let w = self.sigma.weights();
+        flats
+            .into_iter()
+            .map(|flat| SigmaLattice::node_value(w, &strides, &self.ei, flat))
+            .collect()
+    }
 }
 
 /// A randomly shifted lattice covering [0, 1]^d with the sigma points' spacing.
@@ -80,10 +151,38 @@ impl SigmaLattice {
         self.origin[axis] + (m as f64 - 1.0) * self.steps[axis]
     }
 
-    fn strides(extended: &[usize]) -> Vec<usize> {
+    /// The flat index steps of the extended lattice's axes.
+    fn strides(&self) -> Vec<usize> {
+        let extended = self.extended();
         (0..extended.len())
             .map(|i| extended[..i].iter().product())
             .collect()
+    }
+
+    /// The flat index (in the extended lattice) of interior node `inner`.
+    fn flat(&self, mut inner: usize, strides: &[usize]) -> usize {
+        let mut flat = 0;
+        for (count, stride) in self.counts.iter().zip(strides) {
+            flat += (inner % count + 1) * stride;
+            inner /= count;
+        }
+        flat
+    }
+
+    /// The flat indices of a node's sigma points: itself, then +stride_i, -stride_i per axis.
+    fn stencil(flat: usize, strides: &[usize]) -> impl Iterator<Item = usize> + '_ {
+        std::iter::once(flat).chain(strides.iter().flat_map(move |s| [flat + s, flat - s]))
+    }
+
+    /// UEI at the node with flat index `flat`, from EI at the evaluation points: w_0 EI(x) plus,
+    /// axis by axis, w_(+i) EI(x + h_i e_i) + w_(-i) EI(x - h_i e_i).
+    fn node_value(w: &[f64], strides: &[usize], ei: &[f64], flat: usize) -> f64 {
+        let d = strides.len();
+        let mut u = w[0] * ei[flat];
+        for (i, stride) in strides.iter().enumerate() {
+            u += w[1 + i] * ei[flat + stride] + w[1 + d + i] * ei[flat - stride];
+        }
+        u
     }
 
     /// The points at which EI is needed, as rows: the interior nodes and their margin. The
@@ -91,35 +190,30 @@ impl SigmaLattice {
     /// margin node stands for the sigma point it is, clamped onto the face it crossed.
     pub fn evaluation_points(&self, sigma: &SigmaPoints) -> Mat<f64> {
         let extended = self.extended();
-        let strides = Self::strides(&extended);
+        let strides = self.strides();
         let total: usize = extended.iter().product();
         Mat::from_fn(total, self.counts.len(), |flat, axis| {
             sigma.place(self.coordinate(flat, axis, &strides, &extended))
         })
     }
 
-    /// The interior nodes with their UEI, given EI at [`Self::evaluation_points`].
-    pub fn unscented(&self, sigma: &SigmaPoints, ei: &[f64]) -> GlobalStage {
+    /// The interior nodes with their UEI, given EI at [`Self::evaluation_points`] (where
+    /// `exact` does not hold, an upper bound of EI, and the node's value then a bound).
+    pub fn unscented(&self, sigma: &SigmaPoints, ei: &[f64], exact: &[bool]) -> GlobalStage {
         let d = self.counts.len();
         let extended = self.extended();
-        let strides = Self::strides(&extended);
+        let strides = self.strides();
         let w = sigma.weights();
         let mut coords = Vec::with_capacity(self.len() * d);
         let mut values = Vec::with_capacity(self.len());
-        for mut inner in 0..self.len() {
-            let mut flat = 0;
-            for (count, stride) in self.counts.iter().zip(&strides) {
-                flat += (inner % count + 1) * stride;
-                inner /= count;
-            }
-            let mut u = w[0] * ei[flat];
-            for (i, stride) in strides.iter().enumerate() {
-                u += w[1 + i] * ei[flat + stride] + w[1 + d + i] * ei[flat - stride];
-            }
+        let mut exact_values = Vec::with_capacity(self.len());
+        for inner in 0..self.len() {
+            let flat = self.flat(inner, &strides);
             coords.extend((0..d).map(|axis| self.coordinate(flat, axis, &strides, &extended)));
-            values.push(u);
+            values.push(Self::node_value(w, &strides, ei, flat));
+            exact_values.push(Self::stencil(flat, &strides).all(|e| exact[e]));
         }
-        GlobalStage::from_rows(d, coords, values)
+        GlobalStage::from_bounds(d, coords, values, exact_values)
     }
 }
 
@@ -145,7 +239,7 @@ mod tests {
         let ei: Vec<f64> = (0..points.nrows())
             .map(|i| f(&[points[(i, 0)], points[(i, 1)]]))
             .collect();
-        let stage = lattice.unscented(&sigma, &ei);
+        let stage = lattice.unscented(&sigma, &ei, &vec![true; ei.len()]);
         assert_eq!(stage.len(), lattice.len());
         let nodes: Vec<&[f64]> = (0..stage.len()).map(|i| stage.point(i)).collect();
         assert!(

@@ -220,12 +220,15 @@ pub fn compass_search(
     state.into_iter().map(|s| (s.x, s.value)).collect()
 }
 
-/// Candidate points of a global stage (stored row after row) and their values.
+/// Candidate points of a global stage (stored row after row) and their values, each exact or,
+/// where computing it exactly costs more (see [`crate::math::lattice`]), an upper bound of it
+/// until [`GlobalStage::settle`] settles the ones that matter.
 #[derive(Debug, Clone)]
 pub struct GlobalStage {
     dims: usize,
     coords: Vec<f64>,
     values: Vec<f64>,
+    exact: Vec<bool>,
 }
 
 impl GlobalStage {
@@ -234,13 +237,21 @@ impl GlobalStage {
         Self::from_rows(dims, Vec::new(), Vec::new())
     }
 
-    /// A stage from the points' coordinates, row after row, and their values.
+    /// A stage from the points' coordinates, row after row, and their exact values.
     pub fn from_rows(dims: usize, coords: Vec<f64>, values: Vec<f64>) -> Self {
+        let exact = vec![true; values.len()];
+        Self::from_bounds(dims, coords, values, exact)
+    }
+
+    /// A stage whose value `i` is exact where `exact[i]` holds and an upper bound elsewhere.
+    pub fn from_bounds(dims: usize, coords: Vec<f64>, values: Vec<f64>, exact: Vec<bool>) -> Self {
         assert_eq!(coords.len(), values.len() * dims, "one value per point");
+        assert_eq!(exact.len(), values.len(), "one flag per value");
         Self {
             dims,
             coords,
             values,
+            exact,
         }
     }
 
@@ -259,6 +270,110 @@ impl GlobalStage {
 
     pub fn values(&self) -> &[f64] {
         &self.values
+    }
+
+    /// The distance below which two starts count as one: the stage's spacing, len^(-1/d).
+    fn spacing(&self) -> f64 {
+        (self.len().max(1) as f64).powf(-1.0 / self.dims as f64)
+    }
+
+    /// The first `k` of `indices` (all, if fewer) in the stage's ranking: best value first, ties
+    /// to the earlier point. A selection, then a sort of the selected: the ranking of the
+    /// whole stage is needed only as far as its first few.
+    fn best(&self, mut indices: Vec<usize>, k: usize) -> Vec<usize> {
+        let values = &self.values;
+        let rank = |a: &usize, b: &usize| values[*b].total_cmp(&values[*a]).then(a.cmp(b));
+        if k < indices.len() {
+            indices.select_nth_unstable_by(k, rank);
+            indices.truncate(k);
+        }
+        indices.sort_unstable_by(rank);
+        indices
+    }
+
+    /// The local stage's starts, as indices: at most `count` points, best value first (ties to
+    /// the earlier point), each not `excluded` and farther than [`Self::spacing`] from the
+    /// ones chosen before it.
+    fn starts(&self, count: usize, excluded: &impl Fn(&[f64]) -> bool) -> Vec<usize> {
+        let spacing = self.spacing();
+        let mut ranked = (16 * count).max(64);
+        loop {
+            let complete = ranked >= self.len();
+            let mut starts: Vec<usize> = Vec::new();
+            for i in self.best((0..self.len()).collect(), ranked) {
+                if starts.len() == count {
+                    break;
+                }
+                let x = self.point(i);
+                let far = starts.iter().all(|&s| distance(self.point(s), x) > spacing);
+                if far && !excluded(x) {
+                    starts.push(i);
+                }
+            }
+            if complete || starts.len() == count {
+                return starts;
+            }
+            ranked *= 8;
+        }
+    }
+
+    /// The points whose values are still bounds but might be among the `count` starts, best
+    /// bound first: those not excluded whose bound reaches the last start's value (every one,
+    /// while fewer than `count` starts are found). When there are any, the next best bounds
+    /// join them up to `at_least` points in all (settling more than needed changes nothing but
+    /// saves rounds). Empty once the starts are settled.
+    fn unsettled(
+        &self,
+        count: usize,
+        excluded: &impl Fn(&[f64]) -> bool,
+        at_least: usize,
+    ) -> Vec<usize> {
+        let starts = self.starts(count, excluded);
+        let threshold = match starts.last() {
+            Some(&last) if starts.len() == count => self.values[last],
+            _ => f64::NEG_INFINITY,
+        };
+        let open = |i: &usize| !self.exact[*i] && !excluded(self.point(*i));
+        let (mut unsettled, below): (Vec<usize>, Vec<usize>) = (0..self.len())
+            .filter(|&i| !self.exact[i])
+            .partition(|&i| self.values[i] >= threshold);
+        unsettled.retain(open);
+        if unsettled.is_empty() {
+            return unsettled;
+        }
+        let more = at_least.saturating_sub(unsettled.len());
+        let mut extra = self.best(below, more);
+        extra.retain(open);
+        unsettled = self.best(unsettled, usize::MAX);
+        unsettled.extend(extra);
+        unsettled
+    }
+
+    /// Replaces bounds by exact values (`exact(stage, indices)` computes them, in order) until the
+    /// starts of [`refine`] are the ones exact values everywhere would give. It ends when every
+    /// bound left lies below the last start's value: the value it bounds does too, so it ranks
+    /// below that start, and every point ranked above it is exact. Excluded points never
+    /// start, whatever their values. Each round settles at least twice as many points as the
+    /// one before (from 16), so that a few rounds do.
+    pub fn settle(
+        &mut self,
+        count: usize,
+        excluded: &impl Fn(&[f64]) -> bool,
+        mut exact: impl FnMut(&GlobalStage, &[usize]) -> Vec<f64>,
+    ) {
+        let mut batch = 16;
+        loop {
+            let unsettled = self.unsettled(count, excluded, batch);
+            if unsettled.is_empty() {
+                return;
+            }
+            let values = exact(self, &unsettled);
+            for (i, v) in unsettled.iter().zip(values) {
+                self.values[*i] = v;
+                self.exact[*i] = true;
+            }
+            batch = 2 * batch.max(unsettled.len());
+        }
     }
 
     /// The point that lies farthest, by `distance`, from the nearest of `others` (the first
@@ -285,10 +400,29 @@ impl GlobalStage {
 
     /// Adds `points`, evaluated by `f` in one batch.
     pub fn extend(&mut self, points: Vec<Vec<f64>>, f: &mut impl FnMut(&[Vec<f64>]) -> Vec<f64>) {
+        self.push(points, f, true);
+    }
+
+    /// Adds `points` with upper bounds of their values from `bound` (one batch).
+    pub fn extend_with_bounds(
+        &mut self,
+        points: Vec<Vec<f64>>,
+        bound: &mut impl FnMut(&[Vec<f64>]) -> Vec<f64>,
+    ) {
+        self.push(points, bound, false);
+    }
+
+    fn push(
+        &mut self,
+        points: Vec<Vec<f64>>,
+        f: &mut impl FnMut(&[Vec<f64>]) -> Vec<f64>,
+        exact: bool,
+    ) {
         if points.is_empty() {
             return;
         }
         self.values.extend(f(&points));
+        self.exact.resize(self.values.len(), exact);
         self.coords.extend(points.into_iter().flatten());
     }
 }
@@ -312,7 +446,8 @@ pub fn maximise_unit_cube<R: Rng>(
 
 /// The local stage: compass search from the best distinct points of `stage` for which
 /// `excluded` does not hold (`f` is expected to give excluded points minus infinity, so that
-/// no search moves onto one). None when every point of the stage is excluded.
+/// no search moves onto one). A stage with bounds must be settled first (see
+/// [`GlobalStage::settle`]). None when every point of the stage is excluded.
 pub fn refine(
     f: &mut impl FnMut(&[Vec<f64>]) -> Vec<f64>,
     stage: &GlobalStage,
@@ -320,22 +455,17 @@ pub fn refine(
     settings: &MaximiserSettings,
     excluded: &impl Fn(&[f64]) -> bool,
 ) -> Option<(Vec<f64>, f64)> {
-    let values = stage.values();
-    let mut order: Vec<usize> = (0..stage.len()).collect();
-    order.sort_by(|&a, &b| values[b].total_cmp(&values[a]).then(a.cmp(&b)));
-    // Distinct starts: skip points closer than the global spacing to a chosen one.
-    let spacing = (stage.len().max(1) as f64).powf(-1.0 / dims as f64);
-    let mut starts: Vec<(Vec<f64>, f64)> = Vec::new();
-    for &i in &order {
-        if starts.len() == settings.local_starts {
-            break;
-        }
-        let x = stage.point(i);
-        let far = starts.iter().all(|(s, _)| distance(s, x) > spacing);
-        if far && !excluded(x) {
-            starts.push((x.to_vec(), values[i]));
-        }
-    }
+    debug_assert!(
+        stage
+            .unsettled(settings.local_starts, excluded, 0)
+            .is_empty(),
+        "a stage with bounds is settled before the local stage"
+    );
+    let starts: Vec<(Vec<f64>, f64)> = stage
+        .starts(settings.local_starts, excluded)
+        .into_iter()
+        .map(|i| (stage.point(i).to_vec(), stage.values[i]))
+        .collect();
     if starts.is_empty() {
         return None;
     }
@@ -346,7 +476,7 @@ pub fn refine(
         starts,
         &lower,
         &upper,
-        spacing / 2.0,
+        stage.spacing() / 2.0,
         settings.min_step,
         settings.max_rounds,
     );
@@ -435,42 +565,136 @@ mod tests {
         }
     }
 
-    /// The engine's UEI global stage: the sigma lattice topped up with a Latin hypercube.
+    /// The engine's UEI global stage: the sigma lattice, screened by bounds and settled, topped
+    /// up with a Latin hypercube. It finds the dense grid's maximum, and its suggestion is the
+    /// bits of the same stage computed exactly everywhere, with and without excluded points.
     #[test]
     fn the_lattice_stage_finds_the_dense_grid_maximum_of_uei() {
+        use crate::math::lattice::{ScreenedLattice, SigmaLattice};
         for dims in [1, 2] {
             let (mix, best) = mixture(dims);
             let sigma = SigmaPoints::new(&vec![0.03; dims], 1.0);
-            let mut f = |pts: &[Vec<f64>]| {
-                mix.unscented_expected_improvement(to_matrix(pts, dims).as_ref(), &sigma, best)
-            };
-            let grid_max = f(&grid(dims, if dims == 1 { 20_001 } else { 201 }))
-                .into_iter()
-                .fold(f64::NEG_INFINITY, f64::max);
-            for seed in 0..5 {
-                let mut rng = seeded_rng(&[seed]);
-                let budget = 500 * dims;
-                let mut stage = crate::math::lattice::unscented_lattice_stage(
-                    &mix,
+            let grid_max = mix
+                .unscented_expected_improvement(
+                    to_matrix(&grid(dims, if dims == 1 { 20_001 } else { 201 }), dims).as_ref(),
                     &sigma,
                     best,
-                    budget * sigma.len(),
-                    &mut rng,
                 )
-                .expect("the lattice fits");
-                let top_up = latin_hypercube(budget.saturating_sub(stage.len()), dims, &mut rng);
-                stage.extend(top_up, &mut f);
-                let (x, v) = refine(&mut f, &stage, dims, &MaximiserSettings::default(), &|_| {
-                    false
-                })
-                .expect("a start");
-                assert!((v - f(&[x])[0]).abs() <= 1e-12 * v.abs());
-                assert!(
-                    v >= grid_max * (1.0 - 1e-3),
-                    "dims {dims} seed {seed}: {v} < {grid_max}"
-                );
+                .into_iter()
+                .fold(f64::NEG_INFINITY, f64::max);
+            let settings = MaximiserSettings::default();
+            let budget = 500 * dims;
+            for seed in 0..5 {
+                // Without exclusions, then away from the exact stage's best node.
+                let mut keep_off: Option<Vec<f64>> = None;
+                for excluding in [false, true] {
+                    let excluded = |x: &[f64]| {
+                        keep_off
+                            .as_ref()
+                            .is_some_and(|p| excluding && distance(p, x) < 0.1)
+                    };
+                    let mut f = |pts: &[Vec<f64>]| {
+                        let mut v = mix.unscented_expected_improvement(
+                            to_matrix(pts, dims).as_ref(),
+                            &sigma,
+                            best,
+                        );
+                        for (v, x) in v.iter_mut().zip(pts) {
+                            if excluded(x) {
+                                *v = f64::NEG_INFINITY;
+                            }
+                        }
+                        v
+                    };
+                    let evaluations = budget * sigma.len();
+                    let mut rng = seeded_rng(&[seed]);
+                    let lattice = SigmaLattice::new(&sigma, evaluations, &mut rng).unwrap();
+                    let points = lattice.evaluation_points(&sigma);
+                    let ei = mix.expected_improvement(points.as_ref(), best);
+                    let mut exact = lattice.unscented(&sigma, &ei, &vec![true; ei.len()]);
+                    let top_up =
+                        latin_hypercube(budget.saturating_sub(exact.len()), dims, &mut rng);
+                    exact.extend(top_up, &mut f);
+
+                    let mut rng = seeded_rng(&[seed]);
+                    let mut screened =
+                        ScreenedLattice::new(&mix, &sigma, best, evaluations, &mut rng).unwrap();
+                    let mut stage = screened.stage();
+                    let top_up =
+                        latin_hypercube(budget.saturating_sub(stage.len()), dims, &mut rng);
+                    stage.extend(top_up, &mut f);
+                    stage.settle(settings.local_starts, &excluded, |_, nodes| {
+                        screened.exact(nodes)
+                    });
+
+                    let (x, v) =
+                        refine(&mut f, &stage, dims, &settings, &excluded).expect("a start");
+                    let (exact_x, exact_v) =
+                        refine(&mut f, &exact, dims, &settings, &excluded).expect("a start");
+                    assert_eq!((&x, v.to_bits()), (&exact_x, exact_v.to_bits()));
+                    if excluding {
+                        assert!(!excluded(&x));
+                    } else {
+                        assert!((v - f(std::slice::from_ref(&x))[0]).abs() <= 1e-12 * v.abs());
+                        assert!(
+                            v >= grid_max * (1.0 - 1e-3),
+                            "dims {dims} seed {seed}: {v} < {grid_max}"
+                        );
+                        keep_off = Some(exact.point(exact.starts(1, &|_| false)[0]).to_vec());
+                    }
+                }
             }
         }
+    }
+
+    /// Settling a stage of bounds gives the starts, and their values, of the exact stage, asks
+    /// for exact values only where bounds could reach a start, and respects exclusions.
+    #[test]
+    fn settling_a_stage_of_bounds_gives_the_exact_starts() {
+        use rand::RngExt;
+        let count = 3;
+        let mut asked_in_all = 0;
+        for seed in 0..40 {
+            let mut rng = seeded_rng(&[7, seed]);
+            let n = 400;
+            let coords: Vec<f64> = (0..2 * n).map(|_| rng.random::<f64>()).collect();
+            let truth: Vec<f64> = (0..n).map(|_| rng.random::<f64>().powi(4)).collect();
+            // A few values exact, the rest bounds above them by up to 0.3.
+            let exact_flags: Vec<bool> = (0..n).map(|_| rng.random::<f64>() < 0.1).collect();
+            let bounds: Vec<f64> = truth
+                .iter()
+                .zip(&exact_flags)
+                .map(|(t, e)| {
+                    if *e {
+                        *t
+                    } else {
+                        t + 0.3 * rng.random::<f64>()
+                    }
+                })
+                .collect();
+            let centre = [rng.random::<f64>(), rng.random::<f64>()];
+            let excluded = |x: &[f64]| distance(x, &centre) < 0.25;
+            let exact = GlobalStage::from_rows(2, coords.clone(), truth.clone());
+            let mut stage = GlobalStage::from_bounds(2, coords, bounds, exact_flags);
+            let mut asked = 0;
+            stage.settle(count, &excluded, |_, indices| {
+                asked += indices.len();
+                indices.iter().map(|&i| truth[i]).collect()
+            });
+            let starts = stage.starts(count, &excluded);
+            assert_eq!(starts, exact.starts(count, &excluded), "seed {seed}");
+            assert_eq!(starts.len(), count);
+            for &i in &starts {
+                assert_eq!(stage.values()[i].to_bits(), truth[i].to_bits());
+                assert!(!excluded(stage.point(i)));
+            }
+            assert!(stage.unsettled(count, &excluded, 0).is_empty());
+            asked_in_all += asked;
+        }
+        assert!(
+            asked_in_all < 40 * 400 / 2,
+            "{asked_in_all} of 16,000 settled"
+        );
     }
 
     /// A narrow diagonal ridge, which plain compass search climbs in many short axis moves.

@@ -20,7 +20,7 @@ use crate::math::hyperparameters::{
     maximum_a_posteriori, prior_mean,
 };
 use crate::math::kernel::PairwiseDifferences;
-use crate::math::lattice::unscented_lattice_stage;
+use crate::math::lattice::ScreenedLattice;
 use crate::math::maximise::{GlobalStage, MaximiserSettings, refine, to_matrix};
 use crate::math::mixture::Mixture;
 use crate::math::prior_mean::PriorMean;
@@ -449,25 +449,48 @@ impl Engine {
             observations.len() as u64,
         ]);
 
-        // Global stage: for UEI, first the sigma-point lattice (shared EI evaluations), topped up
-        // with Latin hypercube points to the full budget; then the incumbents.
+        // Global stage: for UEI, first the sigma-point lattice (shared EI evaluations, screened
+        // by bounds), topped up with Latin hypercube points to the full budget; then the
+        // incumbents.
         let budget = maximiser.global_per_dim * dims;
-        let mut stage = match strategy {
+        let mut lattice = match strategy {
             Strategy::Ubo => {
-                unscented_lattice_stage(mixture, &sigma, target, budget * sigma.len(), &mut rng)
+                ScreenedLattice::new(mixture, &sigma, target, budget * sigma.len(), &mut rng)
             }
             Strategy::Bo => None,
-        }
-        .unwrap_or_else(|| GlobalStage::new(dims));
+        };
+        let mut stage = lattice
+            .as_ref()
+            .map_or_else(|| GlobalStage::new(dims), ScreenedLattice::stage);
         let top_up = budget.saturating_sub(stage.len());
         let more = latin_hypercube(top_up, dims, &mut rng);
-        stage.extend(more, &mut acquisition);
+        match strategy {
+            Strategy::Bo => stage.extend_with_bounds(more, &mut |batch: &[Vec<f64>]| {
+                mixture.expected_improvement_bound(to_matrix(batch, dims).as_ref(), target)
+            }),
+            Strategy::Ubo => stage.extend(more, &mut acquisition),
+        }
         let incumbents: Vec<Vec<f64>> = [&fitted.incumbents.observed, &fitted.incumbents.unscented]
             .into_iter()
             .flatten()
             .map(|inc| inc.x.clone())
             .collect();
         stage.extend(incumbents, &mut acquisition);
+        // Only the lattice's nodes (UEI) or the Latin hypercube's points (EI) hold bounds.
+        stage.settle(
+            maximiser.local_starts,
+            &excluded,
+            |stage, indices| match lattice.as_mut() {
+                _ if stop() => vec![f64::NEG_INFINITY; indices.len()],
+                Some(lattice) => lattice.exact(indices),
+                None => acquisition(
+                    &indices
+                        .iter()
+                        .map(|&i| stage.point(i).to_vec())
+                        .collect::<Vec<_>>(),
+                ),
+            },
+        );
         Ok(
             match refine(&mut acquisition, &stage, dims, &maximiser, &excluded) {
                 Some((x, _)) => x,
