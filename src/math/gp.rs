@@ -318,6 +318,7 @@ impl GaussianProcess {
         let spread = variances
             .as_ref()
             .map_or(Spread::None, |(_, spread)| *spread);
+        let mut raw = vec![Lanes::ZERO; d];
         let mut block = vec![Lanes::ZERO; d];
         let mut work = vec![Lanes::ZERO; self.alpha.len()];
         let isa = Isa::widest();
@@ -325,18 +326,20 @@ impl GaussianProcess {
         for start in (0..m).step_by(LANES) {
             let len = LANES.min(m - start);
             // A short last block repeats its last point.
-            for ((k, coords), factor) in block.iter_mut().enumerate().zip(&factors) {
+            for (k, coords) in raw.iter_mut().enumerate() {
                 for (c, v) in coords.0.iter_mut().enumerate() {
-                    *v = points[(first + start + c.min(len - 1), k)] * factor;
+                    *v = points[(first + start + c.min(len - 1), k)];
                 }
             }
-            let (mu, var) = predict_block_on(isa, self, &block, &mut work, spread);
+            for ((scaled, coords), factor) in block.iter_mut().zip(&raw).zip(&factors) {
+                for (s, v) in scaled.0.iter_mut().zip(&coords.0) {
+                    *s = v * factor;
+                }
+            }
+            let (mut mu, var) = predict_block_on(isa, self, &block, &mut work, spread);
+            self.prior_mean
+                .add_to_block(raw.iter().map(|coords| &coords.0), &mut mu);
             means[start..start + len].copy_from_slice(&mu[..len]);
-            if !self.prior_mean.is_zero() {
-                for (c, mean) in means[start..start + len].iter_mut().enumerate() {
-                    *mean += self.prior_mean.at_row(points, first + start + c);
-                }
-            }
             if let Some((v, _)) = variances.as_mut() {
                 v[start..start + len].copy_from_slice(&var[..len]);
             }

@@ -42,6 +42,29 @@ impl PriorMean {
         -self.depth * spread / dims
     }
 
+    /// Adds m to `values` at a block of points given axis by axis (`axes[k][c]` is coordinate k
+    /// of point c): per point the arithmetic of [`Self::at`], so its bits, in loops over the
+    /// points that vectorise.
+    pub fn add_to_block<'a, const L: usize>(
+        &self,
+        axes: impl ExactSizeIterator<Item = &'a [f64; L]>,
+        values: &mut [f64; L],
+    ) {
+        if self.is_zero() {
+            return;
+        }
+        let dims = axes.len() as f64;
+        let mut spread = [0.0; L];
+        for axis in axes {
+            for (s, c) in spread.iter_mut().zip(axis) {
+                *s += (2.0 * c - 1.0).powi(2);
+            }
+        }
+        for (v, s) in values.iter_mut().zip(spread) {
+            *v += -self.depth * s / dims;
+        }
+    }
+
     /// m at row `i` of `points`.
     pub fn at_row(&self, points: MatRef<'_, f64>, i: usize) -> f64 {
         self.at((0..points.ncols()).map(|k| points[(i, k)]))
@@ -80,6 +103,21 @@ mod tests {
             "it keeps falling outside"
         );
         assert_eq!(PriorMean::ZERO.at([0.0, 1.0].into_iter()), 0.0);
+    }
+
+    #[test]
+    fn a_block_gets_the_bits_of_point_by_point() {
+        let bowl = PriorMean::bowl(1.3);
+        let axes: Vec<[f64; 8]> = (0..3)
+            .map(|k| std::array::from_fn(|c| ((c * 7 + k * 3) % 11) as f64 / 9.0 - 0.1))
+            .collect();
+        let mut block: [f64; 8] = std::array::from_fn(|c| c as f64 * 0.37 - 1.0);
+        let before = block;
+        bowl.add_to_block(axes.iter(), &mut block);
+        for c in 0..8 {
+            let point = axes.iter().map(|axis| axis[c]);
+            assert_eq!(block[c].to_bits(), (before[c] + bowl.at(point)).to_bits());
+        }
     }
 
     #[test]
