@@ -317,11 +317,11 @@ impl GlobalStage {
         }
     }
 
-    /// The points whose values are still bounds but might be among the `count` starts, best
-    /// bound first: those not excluded whose bound reaches the last start's value (every one,
-    /// while fewer than `count` starts are found). When there are any, the next best bounds
-    /// join them up to `at_least` points in all (settling more than needed changes nothing but
-    /// saves rounds). Empty once the starts are settled.
+    /// The points whose values are still bounds but might be among the `count` starts: those
+    /// not excluded whose bound reaches the last start's value (every one, while fewer than
+    /// `count` starts are found). When there are any, the next best bounds join them up to
+    /// `at_least` points in all (settling more than needed changes nothing but saves rounds).
+    /// Empty once the starts are settled.
     fn unsettled(
         &self,
         count: usize,
@@ -333,19 +333,17 @@ impl GlobalStage {
             Some(&last) if starts.len() == count => self.values[last],
             _ => f64::NEG_INFINITY,
         };
-        let open = |i: &usize| !self.exact[*i] && !excluded(self.point(*i));
+        let open = |i: &usize| !excluded(self.point(*i));
         let (mut unsettled, below): (Vec<usize>, Vec<usize>) = (0..self.len())
             .filter(|&i| !self.exact[i])
             .partition(|&i| self.values[i] >= threshold);
         unsettled.retain(open);
-        if unsettled.is_empty() {
-            return unsettled;
-        }
         let more = at_least.saturating_sub(unsettled.len());
-        let mut extra = self.best(below, more);
-        extra.retain(open);
-        unsettled = self.best(unsettled, usize::MAX);
-        unsettled.extend(extra);
+        if !unsettled.is_empty() && more > 0 {
+            let mut extra = self.best(below, more);
+            extra.retain(open);
+            unsettled.extend(extra);
+        }
         unsettled
     }
 
