@@ -20,7 +20,7 @@ use faer::linalg::triangular_solve::{
 use faer::{Mat, MatRef, Par};
 use rayon::prelude::*;
 
-use super::kernel::{Matern52, PairwiseDifferences, matern_profile};
+use super::kernel::{Matern52, PairwiseDifferences, matern_profile, matern_profile_single};
 use super::prior_mean::PriorMean;
 use super::simd::{Isa, multiversion};
 
@@ -50,9 +50,9 @@ enum Spread {
     None,
     /// The posterior variances.
     Variance,
-    /// Upper bounds of them without the forward substitution (see
-    /// [`GaussianProcess::predict_with_variance_bounds`]).
-    VarianceBound,
+    /// Upper bounds of the means and the variances, in single precision and without the
+    /// forward substitution (see [`GaussianProcess::predict_upper_bounds`]).
+    Bounds,
 }
 
 /// One value per point of a block, aligned to a cache line (64 bytes, also the width of an
@@ -254,21 +254,21 @@ impl GaussianProcess {
         self.predict_blocks(points, means, Some((variances, Spread::Variance)));
     }
 
-    /// Posterior means, and upper bounds of the posterior variances at a fraction of their cost
-    /// (no O(n^2) forward substitution). Conditioning on fewer points leaves at least as much
-    /// variance, so the variance given the one training point j with the largest k(x, x_j)^2,
-    /// s2 - k(x, x_j)^2 / K_jj (K_jj = L_00^2, the same for every j), bounds the variance given
-    /// all of them. The bound is widened by [`VARIANCE_BOUND_MARGIN`] of itself and of s2, far
-    /// more than the rounding of either computation. The means are the bits of
-    /// [`Self::predict`]'s.
-    pub fn predict_with_variance_bounds(&self, points: MatRef<'_, f64>) -> (Vec<f64>, Vec<f64>) {
+    /// Upper bounds of the posterior means and variances, at a fraction of their cost: the
+    /// screen of the global stage, whose survivors get exact values.
+    /// - The kernel values are single precision ([`matern_profile_single`], r^2 still in double
+    ///   precision), with a bound e_j of each one's error; the mean's bound adds
+    ///   sum_j |alpha_j| s2 e_j, widened by 1 % (the single-precision sum of the bounds rounds
+    ///   by at most n 2^-24 of itself, and the double-precision sums by far less than e_j).
+    /// - Conditioning on fewer points never leaves less variance, so the variance given the one
+    ///   training point j with the largest k(x, x_j), s2 - k(x, x_j)^2 / K_jj (K_jj = L_00^2,
+    ///   the same for every j), bounds the variance given all of them; it is taken with the
+    ///   lower bound of that kernel value and widened by [`VARIANCE_BOUND_MARGIN`] of itself and
+    ///   of s2, far more than the rounding of the exact variance.
+    pub fn predict_upper_bounds(&self, points: MatRef<'_, f64>) -> (Vec<f64>, Vec<f64>) {
         let mut means = vec![0.0; points.nrows()];
         let mut bounds = vec![0.0; points.nrows()];
-        self.predict_blocks(
-            points,
-            &mut means,
-            Some((&mut bounds, Spread::VarianceBound)),
-        );
+        self.predict_blocks(points, &mut means, Some((&mut bounds, Spread::Bounds)));
         (means, bounds)
     }
 
@@ -323,6 +323,10 @@ impl GaussianProcess {
         let mut work = vec![Lanes::ZERO; self.alpha.len()];
         let isa = Isa::widest();
         let factors = self.kernel.scale_factors();
+        let weights = match spread {
+            Spread::Bounds => self.kernel_weights(),
+            _ => Vec::new(),
+        };
         for start in (0..m).step_by(LANES) {
             let len = LANES.min(m - start);
             // A short last block repeats its last point.
@@ -336,7 +340,11 @@ impl GaussianProcess {
                     *s = v * factor;
                 }
             }
-            let (mut mu, var) = predict_block_on(isa, self, &block, &mut work, spread);
+            let (mut mu, var) = if spread == Spread::Bounds {
+                bound_block_on(isa, self, &block, &weights)
+            } else {
+                predict_block_on(isa, self, &block, &mut work, spread)
+            };
             self.prior_mean
                 .add_to_block(raw.iter().map(|coords| &coords.0), &mut mu);
             means[start..start + len].copy_from_slice(&mu[..len]);
@@ -344,6 +352,13 @@ impl GaussianProcess {
                 v[start..start + len].copy_from_slice(&var[..len]);
             }
         }
+    }
+
+    /// The weights of the unit kernel profiles in the mean, s2 alpha_j (for
+    /// [`bound_block`]).
+    fn kernel_weights(&self) -> Vec<f64> {
+        let s2 = self.kernel.signal_variance;
+        self.alpha.iter().map(|a| a * s2).collect()
     }
 
     /// Posterior means and variances at the rows of `points`.
@@ -359,8 +374,8 @@ impl GaussianProcess {
 /// (`block[k].0[c]` is coordinate k of point c): k_c = k(X, x_c), mu_c = k_c . alpha, then
 /// v_c = L^-1 k_c by forward substitution and sigma_c^2 = s2 - |v_c|^2 (floored at 1e-12 s2).
 /// `work` (one row per training point) holds k and then v. Without a variance (`spread`) the
-/// substitution is skipped and the variances are returned as zeros; for a variance bound it is
-/// skipped too (see [`GaussianProcess::predict_with_variance_bounds`]).
+/// substitution is skipped and the variances are returned as zeros (bounds are
+/// [`bound_block`]'s).
 ///
 /// The pair step of the substitution runs over the block's points in chunks of `CHUNK`, so that
 /// its 2 x `CHUNK` accumulators stay in registers (see [`predict_block_on`]); each point's sums
@@ -396,21 +411,7 @@ fn predict_block<const CHUNK: usize>(
     }
 
     match spread {
-        Spread::None => return (mean, [0.0; LANES]),
-        Spread::VarianceBound => {
-            let mut largest = [0.0f64; LANES];
-            for row in work.iter() {
-                for (m, k) in largest.iter_mut().zip(&row.0) {
-                    *m = m.max(k * k);
-                }
-            }
-            let diagonal = gp.chol_rows[0] * gp.chol_rows[0];
-            let bound = largest.map(|m| {
-                let single = s2 - m / diagonal;
-                single.mul_add(1.0 + VARIANCE_BOUND_MARGIN, VARIANCE_BOUND_MARGIN * s2)
-            });
-            return (mean, bound);
-        }
+        Spread::None | Spread::Bounds => return (mean, [0.0; LANES]),
         Spread::Variance => {}
     }
     // Rows of L are solved in pairs: both rows' sums over the rows solved before them read each
@@ -452,6 +453,66 @@ fn predict_block<const CHUNK: usize>(
     }
     let variance = explained.map(|e| (s2 - e).max(1e-12 * s2));
     (mean, variance)
+}
+
+/// Upper bounds of the means (without the prior mean) and of the variances at a block of
+/// points given by their scaled coordinates, as [`GaussianProcess::predict_upper_bounds`]
+/// states them; `weights` are s2 alpha_j. Per training point: r^2 in double precision (the
+/// bits of [`predict_block`]'s), the unit profile and its error bound in single precision, the
+/// mean's sum in double precision.
+#[inline(always)]
+fn bound_block(
+    gp: &GaussianProcess,
+    block: &[Lanes],
+    weights: &[f64],
+) -> ([f64; LANES], [f64; LANES]) {
+    let d = block.len();
+    let s2 = gp.kernel.signal_variance;
+    let mut mean = [0.0f64; LANES];
+    let mut slack = [0.0f32; LANES];
+    let mut nearest = [0.0f32; LANES];
+    for (x, &weight) in gp.x_scaled.chunks_exact(d).zip(weights) {
+        let mut r2 = [0.0; LANES];
+        for (xk, coords) in x.iter().zip(block) {
+            for (acc, b) in r2.iter_mut().zip(&coords.0) {
+                let t = xk - b;
+                *acc += t * t;
+            }
+        }
+        // Three loops, so that each vectorises at its own width: the single-precision one
+        // at twice the double-precision lanes.
+        let single: [f32; LANES] = r2.map(|v| v as f32);
+        let mut profile = [0.0f32; LANES];
+        let mut error = [0.0f32; LANES];
+        for ((p, e), r2) in profile.iter_mut().zip(&mut error).zip(&single) {
+            (*p, *e) = matern_profile_single(*r2);
+        }
+        let size = weight.abs() as f32;
+        for (c, (p, e)) in profile.iter().zip(&error).enumerate() {
+            mean[c] = weight.mul_add(*p as f64, mean[c]);
+            slack[c] = size.mul_add(*e, slack[c]);
+            // p - 2 e rounds to at most p - e, a lower bound of the unit kernel value.
+            let low = 2.0f32.mul_add(-e, *p);
+            nearest[c] = if low > nearest[c] { low } else { nearest[c] };
+        }
+    }
+    let diagonal = gp.chol_rows[0] * gp.chol_rows[0];
+    let mean = std::array::from_fn(|c| (slack[c] as f64).mul_add(1.01, mean[c]));
+    let variance = nearest.map(|p| {
+        let k = s2 * p.max(0.0) as f64;
+        let single = s2 - k * k / diagonal;
+        single.mul_add(1.0 + VARIANCE_BOUND_MARGIN, VARIANCE_BOUND_MARGIN * s2)
+    });
+    (mean, variance)
+}
+
+multiversion! {
+    /// [`bound_block`] on an instruction set.
+    fn bound_block_on(
+        gp: &GaussianProcess,
+        block: &[Lanes],
+        weights: &[f64],
+    ) -> ([f64; LANES], [f64; LANES]) => bound_block;
 }
 
 /// acc -= sum_j l_j v_j over the solved rows v_j (j in order, as far as both reach).
@@ -593,7 +654,7 @@ mod tests {
             })
             .collect();
         let mut work = vec![Lanes::ZERO; 45];
-        for spread in [Spread::None, Spread::Variance, Spread::VarianceBound] {
+        for spread in [Spread::None, Spread::Variance] {
             let portable = predict_block::<LANES>(&gp, &block, &mut work, spread);
             for isa in Isa::available() {
                 let chunks_of_32 =
@@ -604,29 +665,46 @@ mod tests {
                 assert_eq!(chunks_of_16, portable, "{isa:?}, {spread:?}, chunks of 16");
             }
         }
+        let weights = gp.kernel_weights();
+        let portable = bound_block(&gp, &block, &weights);
+        for isa in Isa::available() {
+            assert_eq!(
+                bound_block_on(isa, &gp, &block, &weights),
+                portable,
+                "{isa:?}, bounds"
+            );
+        }
     }
 
-    /// The variance bounds lie above the variances, and near the data (where one training
-    /// point explains most of the variance) not far above; the means are the same bits.
+    /// The upper bounds lie above the means and variances, and not far above: the means by
+    /// little more than single precision's rounding, the variances near the data (where one
+    /// training point explains most of the variance) by little more than the margins. Length
+    /// scales from long to the shortest the sampler allows (0.005, where most kernel values
+    /// fall below the single-precision profile's cut-off).
     #[test]
-    fn variance_bounds_bound_the_variances() {
-        let kernel = Matern52 {
-            length_scales: vec![0.2, 0.3, 0.25],
-            signal_variance: 1.7,
-        };
+    fn upper_bounds_bound_the_means_and_variances() {
         let x = Mat::from_fn(60, 3, |i, j| ((i * 13 + j * 7) % 31) as f64 / 31.0);
         let y: Vec<f64> = (0..60).map(|i| (i as f64 * 0.9).cos()).collect();
-        for noise in [1e-8, 1e-2] {
-            let gp = GaussianProcess::fit(x.as_ref(), &y, kernel.clone(), noise).unwrap();
-            let p = Mat::from_fn(700, 3, |i, j| ((i * 37 + j * 17) % 101) as f64 / 100.0);
-            let (mu, var) = gp.predict(p.as_ref());
-            let (bound_mu, bound) = gp.predict_with_variance_bounds(p.as_ref());
-            assert_eq!(bound_mu, mu);
-            for (v, b) in var.iter().zip(&bound) {
-                assert!(b >= v && *b <= 1.7 * (1.0 + 2e-6), "{b} against {v}");
+        for length_scales in [vec![0.2, 0.3, 0.25], vec![0.005, 0.01, 0.02], vec![3.0; 3]] {
+            let kernel = Matern52 {
+                length_scales,
+                signal_variance: 1.7,
+            };
+            for noise in [1e-8, 1e-2] {
+                let gp = GaussianProcess::fit(x.as_ref(), &y, kernel.clone(), noise).unwrap();
+                let p = Mat::from_fn(700, 3, |i, j| ((i * 37 + j * 17) % 101) as f64 / 100.0);
+                let (mu, var) = gp.predict(p.as_ref());
+                let (bound_mu, bound) = gp.predict_upper_bounds(p.as_ref());
+                let scale: f64 = gp.kernel_weights().iter().map(|w| w.abs()).sum();
+                for (m, b) in mu.iter().zip(&bound_mu) {
+                    assert!(b >= m && b - m <= 1e-5 * scale, "{b} against {m}");
+                }
+                for (v, b) in var.iter().zip(&bound) {
+                    assert!(b >= v && *b <= 1.7 * (1.0 + 2e-6), "{b} against {v}");
+                }
+                let (_, at_data) = gp.predict_upper_bounds(x.as_ref());
+                assert!(at_data.iter().all(|b| *b < noise + 1e-5), "{at_data:?}");
             }
-            let (_, at_data) = gp.predict_with_variance_bounds(x.as_ref());
-            assert!(at_data.iter().all(|b| *b < noise + 1e-5), "{at_data:?}");
         }
     }
 

@@ -149,6 +149,73 @@ pub(crate) fn matern_profile(values: &mut [f64], signal_variance: f64) {
     }
 }
 
+/// The relative part of [`matern_profile_single`]'s error bound, constant and per unit of r.
+/// The profile's relative error has two sources: single-precision rounding (a few units of
+/// 2^-24 = 6e-8 in r^2, r, the polynomial and the exponential), and r's own rounding, which
+/// d ln p / d ln r = -r^2 (1 + r) / (3 + 3 r + r^2), at most r in size, turns into up to
+/// 1.5 r units in p: the bound is about 16 + 3 r units, at least twice the worst error
+/// measured (`single_precision_profile_keeps_its_error_bound`).
+pub(crate) const PROFILE_SINGLE_ERROR: (f32, f32) = (1e-6, 1.8e-7);
+
+/// The absolute part of the bound, in units of the signal variance: beyond r = 80 (r^2 above
+/// [`PROFILE_SINGLE_CUTOFF`]) the profile is returned as 0, where it is below 2214 e^-80 =
+/// 4e-32 (so that single-precision subnormals never slow the loop down).
+pub(crate) const PROFILE_SINGLE_FLOOR: f32 = 1e-31;
+
+/// r^2 beyond which [`matern_profile_single`] returns 0.
+const PROFILE_SINGLE_CUTOFF: f32 = 6_400.0;
+
+/// The Matérn 5/2 profile without the signal variance, p = (1 + r + r^2 / 3) exp(-r) at
+/// r = sqrt(r2), in single precision (twice the vector lanes, a correctly rounded square root
+/// at a third of the double-precision one's cost, an exponential of degree 7), with a bound of
+/// its error: |p - p_double| <= e = p (c0 + c1 r) + floor (see [`PROFILE_SINGLE_ERROR`]).
+/// Returns (p, e). For bounds only (the screen of the global stage): exact values come from
+/// [`matern_profile`]. Every instruction set gives the same bits (fused multiply-adds only).
+#[inline(always)]
+pub(crate) fn matern_profile_single(r2: f32) -> (f32, f32) {
+    let r = r2.sqrt();
+    let polynomial = (r * (1.0 / 3.0)).mul_add(r, 1.0 + r);
+    let inside = r2 < PROFILE_SINGLE_CUTOFF;
+    let p = if inside {
+        polynomial * exp_nonpositive_single(-r)
+    } else {
+        0.0
+    };
+    let (base, per_r) = PROFILE_SINGLE_ERROR;
+    (p, p.mul_add(per_r.mul_add(r, base), PROFILE_SINGLE_FLOOR))
+}
+
+/// exp(x) for -80 <= x <= 0 in single precision, the scheme of [`exp_nonpositive`]: Cody-Waite
+/// reduction by ln 2 (its high part has 9 bits, so k ln2_hi is exact), then the Taylor
+/// polynomial of degree 7 (truncation below 1e-8 relative) by Estrin's scheme, times 2^k.
+#[inline(always)]
+fn exp_nonpositive_single(x: f32) -> f32 {
+    const MAGIC: f32 = 12_582_912.0; // 1.5 * 2^23: adding it rounds to an integer.
+    const LN2_HI: f32 = 0.693_359_4; // 355 / 512
+    const LN2_LO: f32 = -2.121_944_4e-4; // ln 2 - 355 / 512
+    const C: [f32; 8] = [
+        1.0,
+        1.0,
+        0.5,
+        1.0 / 6.0,
+        1.0 / 24.0,
+        1.0 / 120.0,
+        1.0 / 720.0,
+        1.0 / 5_040.0,
+    ];
+    let x = if x > -80.0 { x } else { -80.0 };
+    let t = x.mul_add(std::f32::consts::LOG2_E, MAGIC);
+    let k = t - MAGIC;
+    let r = (-k).mul_add(LN2_LO, (-k).mul_add(LN2_HI, x));
+    let r2 = r * r;
+    let pair = |i: usize| r.mul_add(C[i + 1], C[i]);
+    let low = pair(2).mul_add(r2, pair(0));
+    let high = pair(6).mul_add(r2, pair(4));
+    let p = high.mul_add(r2 * r2, low);
+    let exponent = (t.to_bits() as i32).wrapping_sub(MAGIC.to_bits() as i32) + 127;
+    p * f32::from_bits((exponent as u32) << 23)
+}
+
 /// exp(x) for x <= 0 without a library call, so that loops over it vectorise: x = k ln 2 + r
 /// with |r| <= ln 2 / 2 (Cody-Waite split of ln 2), exp(r) by its Taylor polynomial of degree 13
 /// (truncation below 1e-17 relative), times 2^k built from the exponent bits. Arguments below
@@ -226,6 +293,24 @@ mod tests {
         assert!(worst < 1e-15, "worst relative error {worst}");
         assert_eq!(exp_nonpositive(0.0), 1.0);
         assert!(exp_nonpositive(-800.0) < 1e-300);
+    }
+
+    /// The single-precision profile stays within half of its stated error bound of the
+    /// double-precision one (from r = 0 to beyond the cut-off, densely), so the bound holds
+    /// with a factor of two to spare; printed with `--nocapture`: the worst share of it used.
+    #[test]
+    fn single_precision_profile_keeps_its_error_bound() {
+        let mut worst: f64 = 0.0;
+        for i in 0..400_000 {
+            let r2 = (i as f64 * 2.5e-4).powi(2) * (1.0 + 1e-7 * (i % 7) as f64);
+            let mut exact = [r2];
+            matern_profile(&mut exact, 1.0);
+            let (p, e) = matern_profile_single(r2 as f32);
+            let used = (p as f64 - exact[0]).abs() / e as f64;
+            worst = worst.max(used);
+        }
+        println!("worst share of the bound: {worst}");
+        assert!(worst <= 0.5, "the error uses {worst} of its bound");
     }
 
     #[test]

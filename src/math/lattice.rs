@@ -6,8 +6,8 @@
 //! evaluation per UEI value instead of 2d + 1 (paper eq. 7 is unchanged, only shared).
 //!
 //! Most nodes are nowhere near the maximum, and only the best few start the local stage. So
-//! the lattice is first screened with upper bounds of EI, which cost the cross-kernel values and
-//! the means but not the forward substitution (see
+//! the lattice is first screened with upper bounds of EI, which cost single-precision
+//! cross-kernel values and no forward substitution (see
 //! [`Mixture::expected_improvement_bound`]); [`GlobalStage::settle`] then asks for exact values
 //! only where a bound could reach a start, and the starts, their values and the suggestion are
 //! the bits that exact values everywhere give.

@@ -87,12 +87,12 @@ impl Mixture {
     }
 
     /// Upper bounds of [`Self::expected_improvement`] at a fraction of its cost: EI is
-    /// increasing in the predictive standard deviation, so each particle's EI with its variance
-    /// bound (see [`GaussianProcess::predict_with_variance_bounds`]) bounds its EI, and the
-    /// average over the particles, summed in the same order, keeps the bound.
+    /// increasing in the predictive mean and standard deviation, so each particle's EI at its
+    /// bounds (see [`GaussianProcess::predict_upper_bounds`]) bounds its EI, and the average
+    /// over the particles, summed in the same order, keeps the bound.
     pub fn expected_improvement_bound(&self, points: MatRef<'_, f64>, incumbent: f64) -> Vec<f64> {
         self.average(points.nrows(), |gp| {
-            let (mu, bound) = gp.predict_with_variance_bounds(points);
+            let (mu, bound) = gp.predict_upper_bounds(points);
             expected_improvements(&mu, &bound, incumbent)
         })
     }
