@@ -451,7 +451,12 @@ fn predict_block<const CHUNK: usize>(
             i += 1;
         }
     }
-    let variance = explained.map(|e| (s2 - e).max(1e-12 * s2));
+    // Loops over the lanes rather than array maps, which are calls the compiler need not
+    // inline into this instruction set's code.
+    let mut variance = [0.0; LANES];
+    for (v, e) in variance.iter_mut().zip(&explained) {
+        *v = (s2 - e).max(1e-12 * s2);
+    }
     (mean, variance)
 }
 
@@ -481,7 +486,10 @@ fn bound_block(
         }
         // Three loops, so that each vectorises at its own width: the single-precision one
         // at twice the double-precision lanes.
-        let single: [f32; LANES] = r2.map(|v| v as f32);
+        let mut single = [0.0f32; LANES];
+        for (s, v) in single.iter_mut().zip(&r2) {
+            *s = *v as f32;
+        }
         let mut profile = [0.0f32; LANES];
         let mut error = [0.0f32; LANES];
         for ((p, e), r2) in profile.iter_mut().zip(&mut error).zip(&single) {
@@ -497,12 +505,13 @@ fn bound_block(
         }
     }
     let diagonal = gp.chol_rows[0] * gp.chol_rows[0];
-    let mean = std::array::from_fn(|c| (slack[c] as f64).mul_add(1.01, mean[c]));
-    let variance = nearest.map(|p| {
-        let k = s2 * p.max(0.0) as f64;
+    let mut variance = [0.0; LANES];
+    for c in 0..LANES {
+        mean[c] = (slack[c] as f64).mul_add(1.01, mean[c]);
+        let k = s2 * nearest[c].max(0.0) as f64;
         let single = s2 - k * k / diagonal;
-        single.mul_add(1.0 + VARIANCE_BOUND_MARGIN, VARIANCE_BOUND_MARGIN * s2)
-    });
+        variance[c] = single.mul_add(1.0 + VARIANCE_BOUND_MARGIN, VARIANCE_BOUND_MARGIN * s2);
+    }
     (mean, variance)
 }
 

@@ -4,6 +4,8 @@
 //! The reference library spends 500 acquisition evaluations per dimension (DIRECT-L and COBYLA);
 //! the global stage here alone spends that many, and the local stage comes on top.
 
+use std::collections::HashMap;
+
 use faer::Mat;
 use faer::linalg::solvers::Solve;
 use rand::Rng;
@@ -86,6 +88,9 @@ fn newton_step(f0: f64, axes: &[f64], pairs: &[f64], d: usize) -> Option<(Vec<f6
 /// `min_step` (per axis, relative to the box) of a point another start holds at least as well.
 /// Coordinates are clamped to `[lower, upper]`; a start whose stencil leaves the box is moved
 /// by compass steps alone. Returns each start's final point and value.
+///
+/// `f` must give a point the same value in any batch: each point is evaluated once per search
+/// (see [`Memo`]).
 pub fn compass_search(
     f: &mut impl FnMut(&[Vec<f64>]) -> Vec<f64>,
     starts: Vec<(Vec<f64>, f64)>,
@@ -96,6 +101,7 @@ pub fn compass_search(
     max_rounds: usize,
 ) -> Vec<(Vec<f64>, f64)> {
     let d = lower.len();
+    let mut memo = Memo::new(f);
     let mut state: Vec<Search> = starts
         .into_iter()
         .map(|(x, value)| Search {
@@ -146,7 +152,7 @@ pub fn compass_search(
             }
             ranges.push((begin, modelled));
         }
-        let values = f(&stencil);
+        let values = memo.values(&stencil);
 
         let mut vertices = Vec::new();
         let mut models = Vec::with_capacity(active.len());
@@ -171,11 +177,7 @@ pub fn compass_search(
                 (vertices.len() - 1, converged)
             }));
         }
-        let vertex_values = if vertices.is_empty() {
-            Vec::new()
-        } else {
-            f(&vertices)
-        };
+        let vertex_values = memo.values(&vertices);
 
         for (slot, &i) in active.iter().enumerate() {
             let begin = ranges[slot].0;
@@ -218,6 +220,43 @@ pub fn compass_search(
         }
     }
     state.into_iter().map(|s| (s.x, s.value)).collect()
+}
+
+/// A search's evaluations of `f`, kept by the bits of the point: successive stencils share
+/// points (after a move along axis i, the new stencil's x + s e_j is the old x + s e_i + s e_j,
+/// the same floating-point sums), about 15 % of a UBO search's points on the grasp problem.
+/// A point's value is computed once, and is the bits a second evaluation would give.
+struct Memo<'f, F> {
+    f: &'f mut F,
+    known: HashMap<Vec<u64>, f64>,
+}
+
+impl<'f, F: FnMut(&[Vec<f64>]) -> Vec<f64>> Memo<'f, F> {
+    fn new(f: &'f mut F) -> Self {
+        Self {
+            f,
+            known: HashMap::new(),
+        }
+    }
+
+    /// f at `points`, calling `f` (once, in one batch) only for the points not seen before.
+    fn values(&mut self, points: &[Vec<f64>]) -> Vec<f64> {
+        let key = |p: &[f64]| p.iter().map(|c| c.to_bits()).collect::<Vec<u64>>();
+        let mut fresh: Vec<Vec<f64>> = Vec::new();
+        let mut fresh_keys: Vec<Vec<u64>> = Vec::new();
+        for p in points {
+            let k = key(p);
+            if !self.known.contains_key(&k) && !fresh_keys.contains(&k) {
+                fresh.push(p.clone());
+                fresh_keys.push(k);
+            }
+        }
+        if !fresh.is_empty() {
+            let values = (self.f)(&fresh);
+            self.known.extend(fresh_keys.into_iter().zip(values));
+        }
+        points.iter().map(|p| self.known[&key(p)]).collect()
+    }
 }
 
 /// Candidate points of a global stage (stored row after row) and their values, each exact or,
@@ -718,6 +757,28 @@ mod tests {
             assert!(distance(x, &peak) < 1e-3, "{x:?}");
         }
         assert!(evaluations < 400, "{evaluations} evaluations");
+    }
+
+    /// No point reaches `f` twice in one search (successive stencils share points), and the
+    /// search still climbs: a slope that moves the start along axis 0 many times, where each
+    /// new stencil's x + s e_1 is the previous round's pair point.
+    #[test]
+    fn compass_search_evaluates_each_point_once() {
+        let slope = |x: &[f64]| 3.0 * x[0] + 0.2 * x[1] - 4.0 * (x[1] - 0.4).powi(2);
+        let mut seen = std::collections::HashSet::new();
+        let mut repeats = 0;
+        let mut f = |pts: &[Vec<f64>]| {
+            for p in pts {
+                let bits: Vec<u64> = p.iter().map(|c| c.to_bits()).collect();
+                repeats += usize::from(!seen.insert(bits));
+            }
+            pts.iter().map(|p| slope(p)).collect::<Vec<f64>>()
+        };
+        let start = vec![0.1, 0.4];
+        let starts = vec![(start.clone(), slope(&start))];
+        let found = compass_search(&mut f, starts, &[0.0; 2], &[1.0; 2], 0.0625, 1e-4, 60);
+        assert_eq!(repeats, 0, "points evaluated again");
+        assert!(found[0].0[0] > 0.99, "{:?}", found[0]);
     }
 
     #[test]

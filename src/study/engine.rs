@@ -423,22 +423,27 @@ impl Engine {
             &fantasised
         };
         let excluded = |x: &[f64]| kept_off.iter().any(|p| separation.too_close(p, x));
-        // Once stopped, every point is worthless: the local search ends in a few cheap rounds.
+        // Excluded points are worth nothing, and so is every point once stopped (the local
+        // search then ends in a few cheap rounds). Only the other points are computed: a point's
+        // value does not depend on the batch it comes in.
         let mut acquisition = |batch: &[Vec<f64>]| -> Vec<f64> {
+            let mut values = vec![f64::NEG_INFINITY; batch.len()];
             if stop() {
-                return vec![f64::NEG_INFINITY; batch.len()];
+                return values;
             }
-            let pts = to_matrix(batch, dims);
-            let mut values = match strategy {
+            let open: Vec<usize> = (0..batch.len()).filter(|&i| !excluded(&batch[i])).collect();
+            if open.is_empty() {
+                return values;
+            }
+            let pts = Mat::from_fn(open.len(), dims, |r, k| batch[open[r]][k]);
+            let computed = match strategy {
                 Strategy::Bo => mixture.expected_improvement(pts.as_ref(), target),
                 Strategy::Ubo => {
                     mixture.unscented_expected_improvement(pts.as_ref(), &sigma, target)
                 }
             };
-            for (v, x) in values.iter_mut().zip(batch) {
-                if excluded(x) {
-                    *v = f64::NEG_INFINITY;
-                }
+            for (i, v) in open.into_iter().zip(computed) {
+                values[i] = v;
             }
             values
         };
