@@ -185,30 +185,40 @@ pub(crate) fn matern_profile_single(r2: f32) -> (f32, f32) {
     (p, p.mul_add(per_r.mul_add(r, base), PROFILE_SINGLE_FLOOR))
 }
 
+/// The Taylor coefficients of exp, 1 / i! for i = 0..13 (each quotient correctly rounded).
+const INVERSE_FACTORIALS: [f64; 14] = [
+    1.0,
+    1.0,
+    0.5,
+    1.0 / 6.0,
+    1.0 / 24.0,
+    1.0 / 120.0,
+    1.0 / 720.0,
+    1.0 / 5_040.0,
+    1.0 / 40_320.0,
+    1.0 / 362_880.0,
+    1.0 / 3_628_800.0,
+    1.0 / 39_916_800.0,
+    1.0 / 479_001_600.0,
+    1.0 / 6_227_020_800.0,
+];
+
 /// exp(x) for -80 <= x <= 0 in single precision, the scheme of [`exp_nonpositive`]: Cody-Waite
 /// reduction by ln 2 (its high part has 9 bits, so k ln2_hi is exact), then the Taylor
-/// polynomial of degree 7 (truncation below 1e-8 relative) by Estrin's scheme, times 2^k.
+/// polynomial of degree 7 (truncation below 1e-8 relative; [`INVERSE_FACTORIALS`] rounded to
+/// single precision) by Estrin's scheme, times 2^k.
 #[inline(always)]
 fn exp_nonpositive_single(x: f32) -> f32 {
     const MAGIC: f32 = 12_582_912.0; // 1.5 * 2^23: adding it rounds to an integer.
     const LN2_HI: f32 = 0.693_359_4; // 355 / 512
     const LN2_LO: f32 = -2.121_944_4e-4; // ln 2 - 355 / 512
-    const C: [f32; 8] = [
-        1.0,
-        1.0,
-        0.5,
-        1.0 / 6.0,
-        1.0 / 24.0,
-        1.0 / 120.0,
-        1.0 / 720.0,
-        1.0 / 5_040.0,
-    ];
     let x = if x > -80.0 { x } else { -80.0 };
     let t = x.mul_add(std::f32::consts::LOG2_E, MAGIC);
     let k = t - MAGIC;
     let r = (-k).mul_add(LN2_LO, (-k).mul_add(LN2_HI, x));
     let r2 = r * r;
-    let pair = |i: usize| r.mul_add(C[i + 1], C[i]);
+    let c = |i: usize| INVERSE_FACTORIALS[i] as f32;
+    let pair = |i: usize| r.mul_add(c(i + 1), c(i));
     let low = pair(2).mul_add(r2, pair(0));
     let high = pair(6).mul_add(r2, pair(4));
     let p = high.mul_add(r2 * r2, low);
@@ -230,24 +240,9 @@ pub fn exp_nonpositive(x: f64) -> f64 {
     let t = x.mul_add(std::f64::consts::LOG2_E, MAGIC);
     let k = t - MAGIC;
     let r = (-k).mul_add(LN2_LO, (-k).mul_add(LN2_HI, x));
-    // Taylor coefficients 1/i!, i = 0..13, evaluated by Estrin's scheme: a dependency chain
-    // of depth 4 instead of Horner's 13, so the vectorised loop is not latency-bound.
-    const C: [f64; 14] = [
-        1.0,
-        1.0,
-        0.5,
-        1.0 / 6.0,
-        1.0 / 24.0,
-        1.0 / 120.0,
-        1.0 / 720.0,
-        1.0 / 5_040.0,
-        1.0 / 40_320.0,
-        1.0 / 362_880.0,
-        1.0 / 3_628_800.0,
-        1.0 / 39_916_800.0,
-        1.0 / 479_001_600.0,
-        1.0 / 6_227_020_800.0,
-    ];
+    // The Taylor polynomial by Estrin's scheme: a dependency chain of depth 4 instead of
+    // Horner's 13, so the vectorised loop is not latency-bound.
+    const C: [f64; 14] = INVERSE_FACTORIALS;
     let r2 = r * r;
     let r4 = r2 * r2;
     let r8 = r4 * r4;
