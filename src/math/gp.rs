@@ -390,14 +390,7 @@ fn predict_block<const CHUNK: usize>(
     let d = block.len();
     let s2 = gp.kernel.signal_variance;
     for (row, x) in work.iter_mut().zip(gp.x_scaled.chunks_exact(d)) {
-        let mut r2 = [0.0; LANES];
-        for (xk, coords) in x.iter().zip(block) {
-            for (acc, b) in r2.iter_mut().zip(&coords.0) {
-                let t = xk - b;
-                *acc += t * t;
-            }
-        }
-        row.0 = r2;
+        row.0 = squared_distances(x, block);
     }
     for row in work.iter_mut() {
         matern_profile(&mut row.0, s2);
@@ -460,10 +453,24 @@ fn predict_block<const CHUNK: usize>(
     (mean, variance)
 }
 
+/// r^2 = sum_k (x_k - b_k)^2 between one scaled training point `x` and every point of a block
+/// of scaled coordinates, summed axis by axis (the same bits for exact values and bounds).
+#[inline(always)]
+fn squared_distances(x: &[f64], block: &[Lanes]) -> [f64; LANES] {
+    let mut r2 = [0.0; LANES];
+    for (xk, coords) in x.iter().zip(block) {
+        for (acc, b) in r2.iter_mut().zip(&coords.0) {
+            let t = xk - b;
+            *acc += t * t;
+        }
+    }
+    r2
+}
+
 /// Upper bounds of the means (without the prior mean) and of the variances at a block of
 /// points given by their scaled coordinates, as [`GaussianProcess::predict_upper_bounds`]
-/// states them; `weights` are s2 alpha_j. Per training point: r^2 in double precision (the
-/// bits of [`predict_block`]'s), the unit profile and its error bound in single precision, the
+/// states them; `weights` are s2 alpha_j. Per training point: r^2 in double precision
+/// ([`squared_distances`], as for exact values), the unit profile and its error bound in single precision, the
 /// mean's sum in double precision.
 #[inline(always)]
 fn bound_block(
@@ -477,13 +484,7 @@ fn bound_block(
     let mut slack = [0.0f32; LANES];
     let mut nearest = [0.0f32; LANES];
     for (x, &weight) in gp.x_scaled.chunks_exact(d).zip(weights) {
-        let mut r2 = [0.0; LANES];
-        for (xk, coords) in x.iter().zip(block) {
-            for (acc, b) in r2.iter_mut().zip(&coords.0) {
-                let t = xk - b;
-                *acc += t * t;
-            }
-        }
+        let r2 = squared_distances(x, block);
         // Three loops, so that each vectorises at its own width: the single-precision one
         // at twice the double-precision lanes.
         let mut single = [0.0f32; LANES];

@@ -241,21 +241,24 @@ impl<'f, F: FnMut(&[Vec<f64>]) -> Vec<f64>> Memo<'f, F> {
 
     /// f at `points`, calling `f` (once, in one batch) only for the points not seen before.
     fn values(&mut self, points: &[Vec<f64>]) -> Vec<f64> {
-        let key = |p: &[f64]| p.iter().map(|c| c.to_bits()).collect::<Vec<u64>>();
+        let keys: Vec<Vec<u64>> = points
+            .iter()
+            .map(|p| p.iter().map(|c| c.to_bits()).collect())
+            .collect();
         let mut fresh: Vec<Vec<f64>> = Vec::new();
-        let mut fresh_keys: Vec<Vec<u64>> = Vec::new();
-        for p in points {
-            let k = key(p);
-            if !self.known.contains_key(&k) && !fresh_keys.contains(&k) {
+        let mut fresh_keys: Vec<&Vec<u64>> = Vec::new();
+        for (p, k) in points.iter().zip(&keys) {
+            if !self.known.contains_key(k) && !fresh_keys.contains(&k) {
                 fresh.push(p.clone());
                 fresh_keys.push(k);
             }
         }
         if !fresh.is_empty() {
             let values = (self.f)(&fresh);
-            self.known.extend(fresh_keys.into_iter().zip(values));
+            self.known
+                .extend(fresh_keys.into_iter().cloned().zip(values));
         }
-        points.iter().map(|p| self.known[&key(p)]).collect()
+        keys.iter().map(|k| self.known[k]).collect()
     }
 }
 
