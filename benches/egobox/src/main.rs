@@ -21,31 +21,13 @@ use egobox_ego::{
 };
 use ndarray::{Array2, ArrayView2, array};
 
+/// ubo's benchmark functions (maxima), the same file.
+#[allow(dead_code)]
+#[path = "../../../src/bench/functions.rs"]
+mod functions;
+
 /// Initial design of the `loop` mode, as in the measurement (20 LHS + 140).
 const INITIAL_POINTS: usize = 20;
-
-/// Hartmann-3 (minimum -3.86278 at (0.1146, 0.5556, 0.8525)); ubo's bench maximises its negation.
-fn hartmann3(x: &[f64]) -> f64 {
-    const A: [[f64; 3]; 4] = [
-        [3.0, 10.0, 30.0],
-        [0.1, 10.0, 35.0],
-        [3.0, 10.0, 30.0],
-        [0.1, 10.0, 35.0],
-    ];
-    const C: [f64; 4] = [1.0, 1.2, 3.0, 3.2];
-    const P: [[f64; 3]; 4] = [
-        [0.3689, 0.1170, 0.2673],
-        [0.4699, 0.4387, 0.7470],
-        [0.1091, 0.8732, 0.5547],
-        [0.0381, 0.5743, 0.8828],
-    ];
-    -(0..4)
-        .map(|i| {
-            let s: f64 = (0..3).map(|j| A[i][j] * (x[j] - P[i][j]).powi(2)).sum();
-            C[i] * (-s).exp()
-        })
-        .sum::<f64>()
-}
 
 /// Uniform points from a fixed xorshift64 stream: the same data on every run.
 fn points(n: usize, state: &mut u64) -> Array2<f64> {
@@ -85,9 +67,12 @@ fn unit_cube() -> Array2<f64> {
     array![[0.0, 1.0], [0.0, 1.0], [0.0, 1.0]]
 }
 
-/// Hartmann-3 at each row of `x`, as the column egobox expects.
+/// Hartmann-3 at each row of `x`, as the column egobox expects: egobox minimises, so ubo's
+/// maximised form negated (minimum -3.86278 at (0.1146, 0.5556, 0.8525)).
 fn values(x: &ArrayView2<f64>) -> Array2<f64> {
-    Array2::from_shape_fn((x.nrows(), 1), |(i, _)| hartmann3(&x.row(i).to_vec()))
+    Array2::from_shape_fn((x.nrows(), 1), |(i, _)| {
+        -functions::hartmann3(&x.row(i).to_vec())
+    })
 }
 
 /// Milliseconds of `repeats` fresh-service suggestions on `n` points.
