@@ -4,6 +4,7 @@
 #[macro_use]
 mod common;
 
+use std::path::Path;
 use std::process::Command;
 
 use common::{Backend, Binary};
@@ -121,6 +122,138 @@ async fn a_killed_server_loses_nothing_and_continues_the_study(backend: Backend)
     // was rebuilt from the stored settings, chain state and observations.
     assert_eq!(points, expected);
     second.kill();
+}
+
+on_both_backends!(a_study_from_the_first_schema_survives_the_migrations, #[tokio::test]);
+
+/// A database as the first release of each backend's schema left it (its first migration only)
+/// with a study in that release's settings and five told trials, served by today's binary: the
+/// later migrations give the study the settings its behaviour had (each field they added at the
+/// value of the behaviour before it), its trials come back bit for bit, and the study goes on.
+async fn a_study_from_the_first_schema_survives_the_migrations(backend: Backend) {
+    let dir = tempfile::tempdir().unwrap();
+    let db = backend.fresh_db(dir.path()).await;
+    let points = [
+        [0.1, 0.2],
+        [0.8, 0.3],
+        [0.4, 0.9],
+        [1.0 / 3.0, 0.6],
+        [0.25, 0.75],
+    ];
+    let expected = match backend {
+        // SQLite's 0001 predates every setting of the issue-12 work (migrations 0002, 0005).
+        Backend::Sqlite => json!({
+            "sigma_points": "unclipped",
+            "min_separation": 0.0,
+            "stagnation_jump": 0,
+            "collision_penalty": {"enabled": true, "lambda": 0.1, "scale": "absolute"},
+            "prior_mean_depth": 0.0,
+            "seed": 7,
+        }),
+        // PostgreSQL's 0001 came later: only the prior mean (0002) is new to it.
+        Backend::Postgres => json!({
+            "sigma_points": "clipped",
+            "min_separation": 0.5,
+            "stagnation_jump": 20,
+            "collision_penalty": {"enabled": true, "lambda": 0.1, "scale": "qualities"},
+            "prior_mean_depth": 0.0,
+            "seed": 7,
+        }),
+    };
+    write_first_schema(backend, &db, dir.path(), &points).await;
+
+    let server = Binary::start(&db, &[]).await;
+    let study: Study = server.get("/v1/studies/1").await;
+    let settings = serde_json::to_value(&study.settings).unwrap();
+    for (key, value) in expected.as_object().unwrap() {
+        assert_eq!(&settings[key], value, "setting {key}: {settings}");
+    }
+    assert_eq!(study.progress.completed, points.len() as u64);
+    let trials: Page<Trial> = server.get("/v1/studies/1/trials").await;
+    assert_eq!(trials.items.len(), points.len());
+    for (trial, point) in trials.items.iter().zip(&points) {
+        assert_eq!(trial.unit, point.to_vec());
+        assert_eq!(trial.target, Some(objective(point)), "trial {}", trial.id);
+    }
+    let more = run(&server, study.id, 3).await;
+    assert!(more.iter().all(|p| !points.iter().any(|q| q[..] == p[..])));
+    let study: Study = server.get("/v1/studies/1").await;
+    assert_eq!(study.progress.completed, points.len() as u64 + 3);
+    server.kill();
+}
+
+/// Builds `db` with only the first migration of the backend's schema and stores in it, as that
+/// release did, a study in that release's settings and `points` told with [`objective`].
+async fn write_first_schema(backend: Backend, db: &str, dir: &Path, points: &[[f64; 2]]) {
+    let (folder, first, settings) = match backend {
+        Backend::Sqlite => (
+            "sqlite",
+            "0001_studies_and_trials.sql",
+            r#"{"strategy":"ubo","input_noise":[0.03,0.03],"sigma_point_k":1.0,"initial_design":4,"observation_noise":0.0001,"collision_penalty":{"enabled":true,"lambda":0.1},"hyperparameters":{"mode":"mcmc","particles":3,"burn_in":20,"sweeps":1},"seed":7}"#,
+        ),
+        Backend::Postgres => (
+            "postgres",
+            "0001_schema.sql",
+            r#"{"strategy":"ubo","input_noise":[0.03,0.03],"sigma_point_k":1.0,"sigma_points":"clipped","initial_design":4,"observation_noise":0.0001,"collision_penalty":{"enabled":true,"lambda":0.1,"scale":"qualities"},"hyperparameters":{"mode":"mcmc","particles":3,"burn_in":20,"sweeps":1},"min_separation":0.5,"stagnation_jump":20,"seed":7}"#,
+        ),
+    };
+    let migrations = dir.join("first-migration");
+    std::fs::create_dir(&migrations).unwrap();
+    let source = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("migrations")
+        .join(folder);
+    std::fs::copy(source.join(first), migrations.join(first)).unwrap();
+    let migrator = sqlx::migrate::Migrator::new(migrations.as_path())
+        .await
+        .unwrap();
+    match backend {
+        Backend::Sqlite => {
+            let options = sqlx::sqlite::SqliteConnectOptions::new()
+                .filename(db)
+                .create_if_missing(true);
+            let pool = sqlx::SqlitePool::connect_with(options).await.unwrap();
+            migrator.run(&pool).await.unwrap();
+            store(&pool, settings, points).await;
+            pool.close().await;
+        }
+        Backend::Postgres => {
+            let pool = sqlx::PgPool::connect(db).await.unwrap();
+            migrator.run(&pool).await.unwrap();
+            store(&pool, settings, points).await;
+            pool.close().await;
+        }
+    }
+}
+
+/// Inserts the study (two parameters on [0, 1]) and its trials, in SQL both backends take.
+async fn store<DB>(pool: &sqlx::Pool<DB>, settings: &str, points: &[[f64; 2]])
+where
+    DB: sqlx::Database,
+    for<'c> &'c sqlx::Pool<DB>: sqlx::Executor<'c, Database = DB>,
+    DB::Arguments: sqlx::IntoArguments<DB>,
+    for<'q> &'q str: sqlx::Encode<'q, DB> + sqlx::Type<DB>,
+    for<'q> Vec<u8>: sqlx::Encode<'q, DB> + sqlx::Type<DB>,
+    for<'q> f64: sqlx::Encode<'q, DB> + sqlx::Type<DB>,
+{
+    let parameters = r#"[{"name":"a","low":0.0,"high":1.0},{"name":"b","low":0.0,"high":1.0}]"#;
+    sqlx::query("INSERT INTO studies (name, parameters, settings) VALUES ('first', $1, $2)")
+        .bind(parameters)
+        .bind(settings)
+        .execute(pool)
+        .await
+        .unwrap();
+    for p in points {
+        let blob: Vec<u8> = p.iter().flat_map(|v| v.to_le_bytes()).collect();
+        sqlx::query(
+            "INSERT INTO trials (study_id, state, origin, point, outcome, quality, finished_at) \
+             VALUES (1, 'completed', 'imported', $1, 'quality', $2, '2026-01-01T00:00:00.000Z')",
+        )
+        .bind(blob)
+        .bind(objective(p))
+        .execute(pool)
+        .await
+        .unwrap();
+    }
 }
 
 #[tokio::test]

@@ -270,65 +270,6 @@ fn to_json<T: serde::Serialize>(value: &T) -> String {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::study::outcome::PenaltyScale;
-    use crate::study::settings::SigmaPointBounds;
-    use std::str::FromStr;
-
-    /// A study stored before the engine stopped wasting trials keeps the behaviour it was
-    /// created with: migration 0002 writes the settings that behaviour had.
-    #[tokio::test]
-    async fn a_study_stored_before_migration_2_keeps_its_behaviour() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("old.db");
-        // The database as the first release left it: only migration 0001, one study.
-        let first = dir.path().join("migrations");
-        std::fs::create_dir(&first).unwrap();
-        let name = "0001_studies_and_trials.sql";
-        std::fs::copy(
-            Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("migrations/sqlite")
-                .join(name),
-            first.join(name),
-        )
-        .unwrap();
-        let options = sqlx::sqlite::SqliteConnectOptions::from_str("sqlite:")
-            .unwrap()
-            .filename(&path)
-            .create_if_missing(true);
-        let pool = sqlx::SqlitePool::connect_with(options).await.unwrap();
-        sqlx::migrate::Migrator::new(first.as_path())
-            .await
-            .unwrap()
-            .run(&pool)
-            .await
-            .unwrap();
-        let legacy = r#"{"strategy":"ubo","input_noise":[0.03],"sigma_point_k":1.0,"initial_design":20,"observation_noise":0.0001,"collision_penalty":{"enabled":true,"lambda":0.1},"hyperparameters":{"mode":"mcmc","particles":10,"burn_in":100,"sweeps":1},"seed":7}"#;
-        sqlx::query("INSERT INTO studies (name, parameters, settings) VALUES ('old', ?, ?)")
-            .bind(r#"[{"name":"x","low":0.0,"high":1.0}]"#)
-            .bind(legacy)
-            .execute(&pool)
-            .await
-            .unwrap();
-        pool.close().await;
-
-        let db = Db::open(&Location::Sqlite(path), Durability::Process)
-            .await
-            .unwrap();
-        let study = db.study(1).await.unwrap().expect("the old study");
-        let s = &study.settings;
-        assert_eq!(s.sigma_points, SigmaPointBounds::Unclipped);
-        assert_eq!(s.min_separation, 0.0);
-        assert_eq!(s.stagnation_jump, 0);
-        assert_eq!(s.collision_penalty.scale, PenaltyScale::Absolute);
-        assert_eq!(s.prior_mean_depth, 0.0);
-        assert_eq!((s.seed, s.initial_design), (7, 20));
-        db.close().await;
-    }
-}
-
-#[cfg(test)]
 mod golden {
     use crate::study::engine::ChainState;
     use crate::study::{EngineSettings, Strategy};
