@@ -243,6 +243,8 @@ where
         .await
         .unwrap();
     for p in points {
+        // The stored format written out by hand (little-endian f64s), not by today's encoder:
+        // the test pins what the old release wrote.
         let blob: Vec<u8> = p.iter().flat_map(|v| v.to_le_bytes()).collect();
         sqlx::query(
             "INSERT INTO trials (study_id, state, origin, point, outcome, quality, finished_at) \
