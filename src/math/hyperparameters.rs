@@ -11,7 +11,7 @@ use rayon::prelude::*;
 
 use super::gp::log_marginal_likelihood;
 use super::kernel::{Matern52, PairwiseDifferences};
-use super::maximise::compass_search;
+use super::maximise::{CompassSettings, NonConcaveModel, compass_search};
 use super::seeded_rng;
 use super::slice;
 
@@ -170,11 +170,16 @@ impl MapSearch {
         sweeps: 30,
         initial_step: 0.5,
     };
-    /// From the previous mode (one observation fewer, so the new mode is near it): one sweep
-    /// guards against a mode that moved, the compass starts at a tenth of a log unit.
+    /// From the previous mode (one observation fewer, so the new mode is near it): no sweep,
+    /// the compass works at steps of 0.0075 and 0.00375 log units (the next halving falls
+    /// below `MAP_MIN_STEP`). Measured on the engine benchmark's data (Hartmann-3, n = 40, 80,
+    /// 160): the one sweep and the wider first steps of before (0.1, 0.05, ...) took most of
+    /// the search's time at n = 160 (the sweep's evaluations run one after another; a search
+    /// from 0.03 ends on the same points as one from 0.0075), and the modes found lie within
+    /// 1e-3 of the old log densities at n = 40 and 80 and 0.03 above them at n = 160.
     pub const WARM: MapSearch = MapSearch {
-        sweeps: 1,
-        initial_step: 0.1,
+        sweeps: 0,
+        initial_step: 0.0075,
     };
 }
 
@@ -227,15 +232,15 @@ pub fn maximum_a_posteriori(
             .map(|t| posterior.log_density(t))
             .collect()
     };
-    let refined = compass_search(
-        &mut batch,
-        vec![best],
-        &lo,
-        &hi,
-        search.initial_step,
-        MAP_MIN_STEP,
-        200,
-    );
+    // Shift: the log posterior has ridges off the axes (length-scales and signal variance
+    // growing together), along which a plain compass search only halves its step.
+    let compass = CompassSettings {
+        initial_step: search.initial_step,
+        min_step: MAP_MIN_STEP,
+        max_rounds: 200,
+        non_concave: NonConcaveModel::Shift,
+    };
+    let refined = compass_search(&mut batch, vec![best], &lo, &hi, &compass);
     if stop() {
         return Err(Interrupted);
     }
@@ -341,18 +346,73 @@ mod tests {
         let mut batch = |points: &[Vec<f64>]| -> Vec<f64> {
             points.iter().map(|t| posterior.log_density(t)).collect()
         };
+        let finer = CompassSettings {
+            initial_step: MAP_MIN_STEP,
+            min_step: MAP_MIN_STEP / 100.0,
+            max_rounds: 1000,
+            non_concave: NonConcaveModel::Shift,
+        };
         let fine = compass_search(
             &mut batch,
             vec![(warm.clone(), warm_logp)],
             &lo,
             &hi,
-            MAP_MIN_STEP,
-            MAP_MIN_STEP / 100.0,
-            1000,
+            &finer,
         );
         let gain = fine[0].1 - warm_logp;
         assert!((0.0..1e-3).contains(&gain), "a finer search gains {gain}");
         assert_ne!(warm, old_mode, "the mode moved with the new point");
+    }
+
+    /// On nearly noise-free data the log posterior has a ridge off the axes (length-scales and
+    /// signal variance growing together), which no single-axis move climbs. A warm search from
+    /// the mode of the data without its last point (the engine benchmark's data: Hartmann-3,
+    /// 160 points, standardised, the default observation noise) gains at least half of what a
+    /// long search (300 slice sweeps from the warm result, then the compass from half a log
+    /// unit) reaches. (The long search finds nothing higher here; with the MAP's compass
+    /// skipping non-concave models the test fails: 0.96 of 4.66 nats.)
+    #[test]
+    fn a_warm_map_search_climbs_the_ridge_of_nearly_noise_free_data() {
+        let n = 160;
+        let pts = latin_hypercube(n, 3, &mut seeded_rng(&[2024]));
+        let raw: Vec<f64> = pts
+            .iter()
+            .map(|p| crate::bench::functions::hartmann3(p))
+            .collect();
+        let mean = raw.iter().sum::<f64>() / n as f64;
+        let sd = (raw.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n as f64).sqrt();
+        let y: Vec<f64> = raw.iter().map(|v| (v - mean) / sd).collect();
+        let x = to_matrix(&pts, 3);
+        let noise_variance = (1e-4 / sd).powi(2);
+        let fewer = x.subrows(0, n - 1).to_owned();
+        let diffs = PairwiseDifferences::new(fewer.as_ref());
+        let previous = Posterior {
+            diffs: &diffs,
+            y: &y[..n - 1],
+            noise_variance,
+            prior: Prior::default(),
+        };
+        let start = prior_mean(3, &previous.prior);
+        let old_mode = maximum_a_posteriori(&previous, &start, MapSearch::COLD, 5, &never).unwrap();
+        let diffs = PairwiseDifferences::new(x.as_ref());
+        let posterior = Posterior {
+            diffs: &diffs,
+            y: &y,
+            ..previous
+        };
+        let warm = maximum_a_posteriori(&posterior, &old_mode, MapSearch::WARM, 6, &never).unwrap();
+        let long = MapSearch {
+            sweeps: 300,
+            initial_step: 0.5,
+        };
+        let deep = maximum_a_posteriori(&posterior, &warm, long, 7, &never).unwrap();
+        let from = posterior.log_density(&old_mode);
+        let gained = posterior.log_density(&warm) - from;
+        let possible = posterior.log_density(&deep) - from;
+        assert!(
+            gained >= 0.5 * possible,
+            "the warm search gains {gained:.4} of the long search's {possible:.4}"
+        );
     }
 
     /// The engine's update rule (burn in on early data, then one sweep per new observation)

@@ -54,12 +54,44 @@ struct Search {
 /// Relative gain below which the quadratic model calls a search converged.
 const CONVERGED_GAIN: f64 = 1e-7;
 
+/// What [`compass_search`] does where a stencil's quadratic model is not concave.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NonConcaveModel {
+    /// No model step: the search moves along an axis or halves its step.
+    Skip,
+    /// The Levenberg-Marquardt step (-H + lambda I)^-1 g, with the smallest lambda of
+    /// 10^-3 max_k |H_kk| 4^j (j = 0, 1, ...) that makes -H + lambda I positive definite. It
+    /// climbs a ridge that runs off the axes, where no axis move gains and the stencil's
+    /// curvature along the ridge comes out flat or positive.
+    Shift,
+}
+
+/// How a [`compass_search`] steps and stops.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CompassSettings {
+    /// First step, relative to the box.
+    pub initial_step: f64,
+    /// A start stops when its step falls below this (relative to the box) ...
+    pub min_step: f64,
+    /// ... or after this many rounds.
+    pub max_rounds: usize,
+    pub non_concave: NonConcaveModel,
+}
+
 /// The quadratic model of `f` around a point from its stencil values, in units of the step s:
 /// gradient g_k = (f(x + s e_k) - f(x - s e_k)) / 2, Hessian diagonal
 /// H_kk = f(x + s e_k) + f(x - s e_k) - 2 f(x), off the diagonal
 /// H_ij = f(x + s e_i + s e_j) - f(x + s e_i) - f(x + s e_j) + f(x). Where -H is positive
-/// definite, returns the Newton step -H^-1 g and its predicted gain g^T (-H)^-1 g / 2.
-fn newton_step(f0: f64, axes: &[f64], pairs: &[f64], d: usize) -> Option<(Vec<f64>, f64)> {
+/// definite, returns the Newton step -H^-1 g and its predicted gain g^T (-H)^-1 g / 2;
+/// elsewhere, when asked for, the shifted step of [`NonConcaveModel::Shift`] and its
+/// g^T (-H + lambda I)^-1 g / 2.
+fn newton_step(
+    f0: f64,
+    axes: &[f64],
+    pairs: &[f64],
+    d: usize,
+    non_concave: NonConcaveModel,
+) -> Option<(Vec<f64>, f64)> {
     let mut neg_hessian = Mat::<f64>::zeros(d, d);
     let mut p = 0;
     for i in 0..d {
@@ -72,7 +104,27 @@ fn newton_step(f0: f64, axes: &[f64], pairs: &[f64], d: usize) -> Option<(Vec<f6
         }
     }
     let gradient = Mat::from_fn(d, 1, |k, _| 0.5 * (axes[2 * k] - axes[2 * k + 1]));
-    let step = neg_hessian.llt(faer::Side::Lower).ok()?.solve(&gradient);
+    let step = match neg_hessian.llt(faer::Side::Lower) {
+        Ok(factor) => factor.solve(&gradient),
+        Err(_) if non_concave == NonConcaveModel::Shift => {
+            let scale = (0..d)
+                .map(|k| neg_hessian[(k, k)].abs())
+                .fold(0.0, f64::max);
+            let mut lambda = 1e-3 * scale.max(f64::MIN_POSITIVE);
+            let factor = loop {
+                let shifted = Mat::from_fn(d, d, |i, j| {
+                    neg_hessian[(i, j)] + if i == j { lambda } else { 0.0 }
+                });
+                match shifted.llt(faer::Side::Lower) {
+                    Ok(factor) => break factor,
+                    Err(_) if lambda.is_finite() => lambda *= 4.0,
+                    Err(_) => return None,
+                }
+            };
+            factor.solve(&gradient)
+        }
+        Err(_) => return None,
+    };
     let gain = 0.5 * (0..d).map(|k| gradient[(k, 0)] * step[(k, 0)]).sum::<f64>();
     Some(((0..d).map(|k| step[(k, 0)]).collect(), gain))
 }
@@ -80,12 +132,13 @@ fn newton_step(f0: f64, axes: &[f64], pairs: &[f64], d: usize) -> Option<(Vec<f6
 /// Batched compass search with a Newton step, maximising. Every round evaluates, in one call of
 /// `f`, the stencil of every active start: its 2d axis neighbours x +- s e_k and, when they all
 /// lie inside the box, the d (d - 1) / 2 points x + s e_i + s e_j, which complete a quadratic
-/// model (see [`newton_step`]). Where the model is concave, a second call evaluates its vertex
-/// (the Newton step, shortened to at most s on every axis). A start moves to the best of these
-/// points when it improves on f(x), otherwise it halves its step. It stops when its step falls
-/// below `min_step`; when, without a move to a neighbour, the vertex lies within s / 2 of x on
-/// every axis and the predicted gain is below [`CONVERGED_GAIN`] |f(x)|; or when it comes within
-/// `min_step` (per axis, relative to the box) of a point another start holds at least as well.
+/// model (see [`newton_step`]). Where the model is concave (or shifted, see
+/// [`NonConcaveModel`]), a second call evaluates its vertex (the model step, shortened to at
+/// most s on every axis). A start moves to the best of these points when it improves on f(x),
+/// otherwise it halves its step. It stops when its step falls below `min_step`; when, without
+/// a move to a neighbour, the model's vertex lies within s / 2 of x on every axis and
+/// the predicted gain is below [`CONVERGED_GAIN`] |f(x)|; or when it comes within `min_step`
+/// (per axis, relative to the box) of a point another start holds at least as well.
 /// Coordinates are clamped to `[lower, upper]`; a start whose stencil leaves the box is moved
 /// by compass steps alone. Returns each start's final point and value.
 ///
@@ -96,10 +149,14 @@ pub fn compass_search(
     starts: Vec<(Vec<f64>, f64)>,
     lower: &[f64],
     upper: &[f64],
-    initial_step: f64,
-    min_step: f64,
-    max_rounds: usize,
+    settings: &CompassSettings,
 ) -> Vec<(Vec<f64>, f64)> {
+    let CompassSettings {
+        initial_step,
+        min_step,
+        max_rounds,
+        non_concave,
+    } = *settings;
     let d = lower.len();
     let mut memo = Memo::new(f);
     let mut state: Vec<Search> = starts
@@ -164,7 +221,7 @@ pub fn compass_search(
             let model = (modelled && values[begin..end].iter().all(|v| v.is_finite()))
                 .then(|| {
                     let (axes, pairs) = values[begin..end].split_at(2 * d);
-                    newton_step(s.value, axes, pairs, d)
+                    newton_step(s.value, axes, pairs, d, non_concave)
                 })
                 .flatten();
             models.push(model.map(|(step, gain)| {
@@ -511,15 +568,15 @@ pub fn refine(
     }
     let lower = vec![0.0; dims];
     let upper = vec![1.0; dims];
-    let refined = compass_search(
-        f,
-        starts,
-        &lower,
-        &upper,
-        stage.spacing() / 2.0,
-        settings.min_step,
-        settings.max_rounds,
-    );
+    // The acquisition keeps Skip: the paper experiment's figures (docs/experiment) come from
+    // it, and Shift measured no faster here (README, "The MAP search on its ridge").
+    let compass = CompassSettings {
+        initial_step: stage.spacing() / 2.0,
+        min_step: settings.min_step,
+        max_rounds: settings.max_rounds,
+        non_concave: NonConcaveModel::Skip,
+    };
+    let refined = compass_search(f, starts, &lower, &upper, &compass);
     Some(
         refined
             .into_iter()
@@ -754,12 +811,53 @@ mod tests {
             (vec![0.2, 0.1], ridge(&[0.2, 0.1])),
             (vec![0.9, 0.8], ridge(&[0.9, 0.8])),
         ];
-        let found = compass_search(&mut f, starts, &[0.0; 2], &[1.0; 2], 0.05, 1e-6, 200);
+        let settings = CompassSettings {
+            initial_step: 0.05,
+            min_step: 1e-6,
+            max_rounds: 200,
+            non_concave: NonConcaveModel::Skip,
+        };
+        let found = compass_search(&mut f, starts, &[0.0; 2], &[1.0; 2], &settings);
         for (x, v) in &found {
             assert!(1.0 - v < 1e-6, "value {v} at {x:?}");
             assert!(distance(x, &peak) < 1e-3, "{x:?}");
         }
         assert!(evaluations < 400, "{evaluations} evaluations");
+    }
+
+    /// A diagonal ridge that rises, convex along its crest, to the corner (1, 1): no axis move
+    /// of the first steps gains and the stencil's model is not concave, so a search that skips
+    /// such models halves its step down to a crawl; the shifted model climbs the crest.
+    #[test]
+    fn a_shifted_model_climbs_a_ridge_that_no_axis_move_climbs() {
+        let ridge = |x: &[f64]| -100.0 * (x[0] - x[1]).powi(2) + 0.5 * (x[0] + x[1]).powi(2);
+        let climb = |non_concave| {
+            let mut evaluations = 0;
+            let mut f = |pts: &[Vec<f64>]| {
+                evaluations += pts.len();
+                pts.iter().map(|p| ridge(p)).collect::<Vec<f64>>()
+            };
+            let start = vec![0.3, 0.3];
+            let settings = CompassSettings {
+                initial_step: 0.05,
+                min_step: 1e-4,
+                max_rounds: 100,
+                non_concave,
+            };
+            let found = compass_search(
+                &mut f,
+                vec![(start.clone(), ridge(&start))],
+                &[0.0; 2],
+                &[1.0; 2],
+                &settings,
+            );
+            (found[0].0.clone(), evaluations)
+        };
+        let (shifted, evaluations) = climb(NonConcaveModel::Shift);
+        assert!(distance(&shifted, &[1.0, 1.0]) < 1e-3, "{shifted:?}");
+        assert!(evaluations < 100, "{evaluations} evaluations");
+        let (skipped, _) = climb(NonConcaveModel::Skip);
+        assert!(distance(&skipped, &[1.0, 1.0]) > 0.1, "{skipped:?}");
     }
 
     /// No point reaches `f` twice in one search (successive stencils share points), and the
@@ -779,7 +877,13 @@ mod tests {
         };
         let start = vec![0.1, 0.4];
         let starts = vec![(start.clone(), slope(&start))];
-        let found = compass_search(&mut f, starts, &[0.0; 2], &[1.0; 2], 0.0625, 1e-4, 60);
+        let settings = CompassSettings {
+            initial_step: 0.0625,
+            min_step: 1e-4,
+            max_rounds: 60,
+            non_concave: NonConcaveModel::Skip,
+        };
+        let found = compass_search(&mut f, starts, &[0.0; 2], &[1.0; 2], &settings);
         assert_eq!(repeats, 0, "points evaluated again");
         assert!(found[0].0[0] > 0.99, "{:?}", found[0]);
     }
