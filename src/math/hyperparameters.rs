@@ -319,28 +319,36 @@ mod tests {
         assert!(map_logp > posterior.log_density(&prior_mean(2, &posterior.prior)));
     }
 
+    /// The mode of `posterior`'s data without its last point (a cold search from the prior
+    /// mean, the engine's first fit) and the warm search from it on all the data (the
+    /// engine's next), as (old mode, warm result). `x` holds the data's points.
+    fn warm_search(x: faer::MatRef<'_, f64>, posterior: &Posterior<'_>) -> (Vec<f64>, Vec<f64>) {
+        let n = x.nrows();
+        let fewer = PairwiseDifferences::new(x.subrows(0, n - 1));
+        let previous = Posterior {
+            diffs: &fewer,
+            y: &posterior.y[..n - 1],
+            ..*posterior
+        };
+        let start = prior_mean(x.ncols(), &previous.prior);
+        let old_mode = maximum_a_posteriori(&previous, &start, MapSearch::COLD, 5, &never).unwrap();
+        let warm = maximum_a_posteriori(posterior, &old_mode, MapSearch::WARM, 6, &never).unwrap();
+        (old_mode, warm)
+    }
+
     /// A warm MAP search (from the mode of the data without its last point) ends within a
     /// thousandth of a nat of where a compass search with a hundredfold finer step ends.
     #[test]
     fn a_warm_map_is_refined_to_a_thousandth_of_a_nat() {
         let (x, y) = data(41);
-        let fewer = x.subrows(0, 40).to_owned();
-        let diffs = PairwiseDifferences::new(fewer.as_ref());
-        let previous = Posterior {
-            diffs: &diffs,
-            y: &y[..40],
-            noise_variance: 1e-4,
-            prior: Prior::default(),
-        };
-        let start = prior_mean(2, &previous.prior);
-        let old_mode = maximum_a_posteriori(&previous, &start, MapSearch::COLD, 5, &never).unwrap();
         let diffs = PairwiseDifferences::new(x.as_ref());
         let posterior = Posterior {
             diffs: &diffs,
             y: &y,
-            ..previous
+            noise_variance: 1e-4,
+            prior: Prior::default(),
         };
-        let warm = maximum_a_posteriori(&posterior, &old_mode, MapSearch::WARM, 6, &never).unwrap();
+        let (old_mode, warm) = warm_search(x.as_ref(), &posterior);
         let warm_logp = posterior.log_density(&warm);
         let (lo, hi) = posterior.bounds(2);
         let mut batch = |points: &[Vec<f64>]| -> Vec<f64> {
@@ -383,24 +391,14 @@ mod tests {
         let sd = (raw.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n as f64).sqrt();
         let y: Vec<f64> = raw.iter().map(|v| (v - mean) / sd).collect();
         let x = to_matrix(&pts, 3);
-        let noise_variance = (1e-4 / sd).powi(2);
-        let fewer = x.subrows(0, n - 1).to_owned();
-        let diffs = PairwiseDifferences::new(fewer.as_ref());
-        let previous = Posterior {
-            diffs: &diffs,
-            y: &y[..n - 1],
-            noise_variance,
-            prior: Prior::default(),
-        };
-        let start = prior_mean(3, &previous.prior);
-        let old_mode = maximum_a_posteriori(&previous, &start, MapSearch::COLD, 5, &never).unwrap();
         let diffs = PairwiseDifferences::new(x.as_ref());
         let posterior = Posterior {
             diffs: &diffs,
             y: &y,
-            ..previous
+            noise_variance: (1e-4 / sd).powi(2),
+            prior: Prior::default(),
         };
-        let warm = maximum_a_posteriori(&posterior, &old_mode, MapSearch::WARM, 6, &never).unwrap();
+        let (old_mode, warm) = warm_search(x.as_ref(), &posterior);
         let long = MapSearch {
             sweeps: 300,
             initial_step: 0.5,
