@@ -24,6 +24,17 @@ pub struct Prior {
     pub log_signal_sd: f64,
 }
 
+impl Prior {
+    /// The prior's centre, theta = (mean log l, ..., mean log s2) for `dims` inputs: where
+    /// the chains and a cold MAP search start. (Not the GP's prior mean function, which is
+    /// [`super::prior_mean::PriorMean`].)
+    pub fn centre(&self, dims: usize) -> Vec<f64> {
+        let mut theta = vec![self.log_length_mean; dims];
+        theta.push(self.log_signal_mean);
+        theta
+    }
+}
+
 impl Default for Prior {
     fn default() -> Self {
         Self {
@@ -47,12 +58,6 @@ pub fn kernel_of(theta: &[f64]) -> Matern52 {
     }
 }
 
-/// The prior mean of theta for `dims` inputs: the chains' starting point.
-pub fn prior_mean(dims: usize, prior: &Prior) -> Vec<f64> {
-    let mut theta = vec![prior.log_length_mean; dims];
-    theta.push(prior.log_signal_mean);
-    theta
-}
 
 /// log p(theta | X, y) up to a constant: log marginal likelihood plus log prior.
 pub struct Posterior<'a> {
@@ -165,7 +170,7 @@ pub struct MapSearch {
 }
 
 impl MapSearch {
-    /// From the prior mean: 30 sweeps explore, the compass starts at half a log unit.
+    /// From the prior's centre: 30 sweeps explore, the compass starts at half a log unit.
     pub const COLD: MapSearch = MapSearch {
         sweeps: 30,
         initial_step: 0.5,
@@ -284,7 +289,7 @@ mod tests {
             noise_variance: 1e-4,
             prior: Prior::default(),
         };
-        let start = prior_mean(2, &posterior.prior);
+        let start = posterior.prior.centre(2);
         let map = maximum_a_posteriori(&posterior, &start, MapSearch::COLD, 5, &never).unwrap();
         let map_logp = posterior.log_density(&map);
         let mut chains = vec![start; 10];
@@ -316,11 +321,11 @@ mod tests {
             map_logp >= q99,
             "MAP log density {map_logp} below the samples' 99th percentile {q99}"
         );
-        assert!(map_logp > posterior.log_density(&prior_mean(2, &posterior.prior)));
+        assert!(map_logp > posterior.log_density(&posterior.prior.centre(2)));
     }
 
-    /// The mode of `posterior`'s data without its last point (a cold search from the prior
-    /// mean, the engine's first fit) and the warm search from it on all the data (the
+    /// The mode of `posterior`'s data without its last point (a cold search from the prior's
+    /// centre, the engine's first fit) and the warm search from it on all the data (the
     /// engine's next), as (old mode, warm result). `x` holds the data's points.
     fn warm_search(x: faer::MatRef<'_, f64>, posterior: &Posterior<'_>) -> (Vec<f64>, Vec<f64>) {
         let n = x.nrows();
@@ -330,7 +335,7 @@ mod tests {
             y: &posterior.y[..n - 1],
             ..*posterior
         };
-        let start = prior_mean(x.ncols(), &previous.prior);
+        let start = previous.prior.centre(x.ncols());
         let old_mode = maximum_a_posteriori(&previous, &start, MapSearch::COLD, 5, &never).unwrap();
         let warm = maximum_a_posteriori(posterior, &old_mode, MapSearch::WARM, 6, &never).unwrap();
         (old_mode, warm)
@@ -429,7 +434,7 @@ mod tests {
         };
         // Long fresh run: 10 chains x 400 sweeps, the first 100 of each discarded.
         let mut long = Vec::new();
-        let mut chains = vec![prior_mean(2, &prior); 10];
+        let mut chains = vec![prior.centre(2); 10];
         advance_chains(
             &posterior,
             &mut chains,
@@ -453,7 +458,7 @@ mod tests {
         }
 
         // Warm start: 100 chains burnt in on the first 20 points, then one sweep per new point.
-        let mut warm = vec![prior_mean(2, &prior); 100];
+        let mut warm = vec![prior.centre(2); 100];
         for n in 20..=25 {
             let diffs = PairwiseDifferences::new(x.subrows(0, n));
             let p = Posterior {

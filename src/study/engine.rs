@@ -17,7 +17,7 @@ use crate::math::design::latin_hypercube;
 use crate::math::gp::GaussianProcess;
 use crate::math::hyperparameters::{
     Interrupted, MapSearch, Posterior, Prior, SliceSettings, advance_chains, kernel_of,
-    maximum_a_posteriori, prior_mean,
+    maximum_a_posteriori,
 };
 use crate::math::kernel::PairwiseDifferences;
 use crate::math::lattice::ScreenedLattice;
@@ -585,7 +585,7 @@ impl Engine {
     ) -> Result<Vec<Vec<f64>>, EngineError> {
         let stop = self.stop.clone();
         let seed = mix_seed(&[self.settings.seed, STREAM_CHAIN, n as u64]);
-        let start = prior_mean(self.dims, &posterior.prior);
+        let start = posterior.prior.centre(self.dims);
         let usable = |c: &ChainState, m: usize| {
             c.particles.len() == m && c.particles.iter().all(|t| t.len() == self.dims + 1)
         };

@@ -21,8 +21,8 @@ pub enum Strategy {
 #[serde(tag = "mode", rename_all = "snake_case")]
 pub enum Hyperparameters {
     /// Marginalised by slice sampling: `particles` independent chains, whose current states form
-    /// the mixture. On the first fit every chain runs `burn_in` sweeps from the prior mean; when
-    /// the data change, every chain continues from its last state for `sweeps` sweeps.
+    /// the mixture. On the first fit every chain runs `burn_in` sweeps from the prior's centre;
+    /// when the data change, every chain continues from its last state for `sweeps` sweeps.
     Mcmc {
         particles: usize,
         burn_in: usize,
