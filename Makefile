@@ -56,4 +56,5 @@ test: setup test-setup
 
 check: setup
 	$(CARGO) fmt --all -- --check
+	$(CARGO) fmt --manifest-path benches/egobox/Cargo.toml -- --check
 	$(CARGO) clippy --workspace --all-targets -- -D warnings

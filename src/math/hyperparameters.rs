@@ -58,7 +58,6 @@ pub fn kernel_of(theta: &[f64]) -> Matern52 {
     }
 }
 
-
 /// log p(theta | X, y) up to a constant: log marginal likelihood plus log prior.
 pub struct Posterior<'a> {
     pub diffs: &'a PairwiseDifferences,
