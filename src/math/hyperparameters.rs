@@ -161,7 +161,9 @@ pub fn advance_chains(
 }
 
 /// How a MAP search starts: slice-sampling sweeps that explore, then the first step of the
-/// compass search that refines the best state visited (log units).
+/// compass search that refines the best state visited. Compass steps are fractions of each
+/// coordinate's allowed range (see [`compass_search`]): 8.29 log units for a length-scale,
+/// 13.8 for the signal variance.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MapSearch {
     pub sweeps: usize,
@@ -169,14 +171,14 @@ pub struct MapSearch {
 }
 
 impl MapSearch {
-    /// From the prior's centre: 30 sweeps explore, the compass starts at half a log unit.
+    /// From the prior's centre: 30 sweeps explore, the compass starts at half of each range.
     pub const COLD: MapSearch = MapSearch {
         sweeps: 30,
         initial_step: 0.5,
     };
     /// From the previous mode (one observation fewer, so the new mode is near it): no sweep,
-    /// the compass works at steps of 0.0075 and 0.00375 log units (the next halving falls
-    /// below `MAP_MIN_STEP`). Measured on the engine benchmark's data (Hartmann-3, n = 40, 80,
+    /// the compass works at steps of 0.0075 and 0.00375 of the ranges (0.062 and 0.031 log
+    /// units for a length-scale; the next halving falls below `MAP_MIN_STEP`). Measured on the engine benchmark's data (Hartmann-3, n = 40, 80,
     /// 160): the one sweep and the wider first steps of before (0.1, 0.05, ...) took most of
     /// the search's time at n = 160 (the sweep's evaluations run one after another; a search
     /// from 0.03 ends on the same points as one from 0.0075), and the modes found lie within
@@ -187,8 +189,8 @@ impl MapSearch {
     };
 }
 
-/// The MAP's compass search stops below this step (log units): 0.3 % of a length-scale or of
-/// the signal variance. Refining further gains less than 1e-3 in log density
+/// The MAP's compass search stops below this step of each coordinate's range (0.025 log
+/// units, 2.5 %, for a length-scale; 0.041 for the signal variance). Refining further gains less than 1e-3 in log density
 /// (`a_warm_map_is_refined_to_a_thousandth_of_a_nat`), nothing an acquisition can tell apart.
 const MAP_MIN_STEP: f64 = 3e-3;
 
@@ -415,6 +417,53 @@ mod tests {
             gained >= 0.5 * possible,
             "the warm search gains {gained:.4} of the long search's {possible:.4}"
         );
+    }
+
+    /// A warm search follows a mode that jumps: one new observation 3 standard deviations off
+    /// its near neighbour (0.02 away) moves the smooth data's mode (log length-scales about 0.5
+    /// and 1.3) about 5 log units shorter along the first axis. Without a slice sweep, from the
+    /// old mode, the warm search ends within 0.05 nats of a cold search from the prior's
+    /// centre, on three data sets.
+    #[test]
+    fn a_warm_map_search_follows_a_mode_that_jumps() {
+        for seed in 0..3 {
+            let n = 30;
+            let mut pts = latin_hypercube(n, 2, &mut seeded_rng(&[300 + seed]));
+            let mut y: Vec<f64> = pts
+                .iter()
+                .map(|p| (3.0 * p[0]).sin() + 0.5 * (2.0 * p[1]).cos())
+                .collect();
+            pts.push(vec![pts[0][0] + 0.02, pts[0][1] + 0.01]);
+            y.push(y[0] + 3.0);
+            let mean = y.iter().sum::<f64>() / y.len() as f64;
+            let sd = (y.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / y.len() as f64).sqrt();
+            let y: Vec<f64> = y.iter().map(|v| (v - mean) / sd).collect();
+            let x = to_matrix(&pts, 2);
+            let diffs = PairwiseDifferences::new(x.as_ref());
+            let posterior = Posterior {
+                diffs: &diffs,
+                y: &y,
+                noise_variance: 1e-4,
+                prior: Prior::default(),
+            };
+            let (old_mode, warm) = warm_search(x.as_ref(), &posterior);
+            let centre = posterior.prior.centre(2);
+            let cold =
+                maximum_a_posteriori(&posterior, &centre, MapSearch::COLD, 7, &never).unwrap();
+            let jump = (0..2)
+                .map(|k| (warm[k] - old_mode[k]).abs())
+                .fold(0.0, f64::max);
+            assert!(
+                jump > 3.0,
+                "seed {seed}: the mode moved only {jump} log units"
+            );
+            let (warm_logp, cold_logp) =
+                (posterior.log_density(&warm), posterior.log_density(&cold));
+            assert!(
+                warm_logp >= cold_logp - 0.05,
+                "seed {seed}: warm {warm_logp} against cold {cold_logp}"
+            );
+        }
     }
 
     /// The engine's update rule (burn in on early data, then one sweep per new observation)
