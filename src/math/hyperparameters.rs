@@ -178,11 +178,12 @@ impl MapSearch {
     };
     /// From the previous mode (one observation fewer, so the new mode is near it): no sweep,
     /// the compass works at steps of 0.0075 and 0.00375 of the ranges (0.062 and 0.031 log
-    /// units for a length-scale; the next halving falls below `MAP_MIN_STEP`). Measured on the engine benchmark's data (Hartmann-3, n = 40, 80,
-    /// 160): the one sweep and the wider first steps of before (0.1, 0.05, ...) took most of
-    /// the search's time at n = 160 (the sweep's evaluations run one after another; a search
-    /// from 0.03 ends on the same points as one from 0.0075), and the modes found lie within
-    /// 1e-3 of the old log densities at n = 40 and 80 and 0.03 above them at n = 160.
+    /// units for a length-scale; the next halving falls below `MAP_MIN_STEP`). Measured on the
+    /// engine benchmark's data (Hartmann-3, n = 40, 80, 160): the one sweep and the wider
+    /// first steps of before (0.1, 0.05, ...) took most of the search's time at n = 160 (the
+    /// sweep's evaluations run one after another; a search from 0.03 ends on the same points
+    /// as one from 0.0075), and the modes found lie within 1e-3 of the old log densities at
+    /// n = 40 and 80 and 0.03 above them at n = 160.
     pub const WARM: MapSearch = MapSearch {
         sweeps: 0,
         initial_step: 0.0075,
@@ -190,8 +191,9 @@ impl MapSearch {
 }
 
 /// The MAP's compass search stops below this step of each coordinate's range (0.025 log
-/// units, 2.5 %, for a length-scale; 0.041 for the signal variance). Refining further gains less than 1e-3 in log density
-/// (`a_warm_map_is_refined_to_a_thousandth_of_a_nat`), nothing an acquisition can tell apart.
+/// units, 2.5 %, for a length-scale; 0.041 for the signal variance). Refining further gains
+/// less than 1e-3 in log density (`a_warm_map_is_refined_to_a_thousandth_of_a_nat`), nothing
+/// an acquisition can tell apart.
 const MAP_MIN_STEP: f64 = 3e-3;
 
 /// The posterior mode: a short slice-sampling run from `start` explores (see [`MapSearch`]),
