@@ -281,17 +281,31 @@ mod tests {
             .collect()
     }
 
+    /// The posterior of standardised outputs `y` with the tests' noise variance (1e-4) and
+    /// the default prior.
+    fn posterior<'a>(diffs: &'a PairwiseDifferences, y: &'a [f64]) -> Posterior<'a> {
+        Posterior {
+            diffs,
+            y,
+            noise_variance: 1e-4,
+            prior: Prior::default(),
+        }
+    }
+
+    /// `raw` standardised to mean 0 and standard deviation 1, and that standard deviation.
+    fn standardised(raw: &[f64]) -> (Vec<f64>, f64) {
+        let n = raw.len() as f64;
+        let mean = raw.iter().sum::<f64>() / n;
+        let sd = (raw.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+        (raw.iter().map(|v| (v - mean) / sd).collect(), sd)
+    }
+
     /// The MAP estimate is at least as probable as 99 % of the posterior's own samples.
     #[test]
     fn the_map_estimate_is_a_mode() {
         let (x, y) = data(25);
         let diffs = PairwiseDifferences::new(x.as_ref());
-        let posterior = Posterior {
-            diffs: &diffs,
-            y: &y,
-            noise_variance: 1e-4,
-            prior: Prior::default(),
-        };
+        let posterior = posterior(&diffs, &y);
         let start = posterior.prior.centre(2);
         let map = maximum_a_posteriori(&posterior, &start, MapSearch::COLD, 5, &never).unwrap();
         let map_logp = posterior.log_density(&map);
@@ -350,12 +364,7 @@ mod tests {
     fn a_warm_map_is_refined_to_a_thousandth_of_a_nat() {
         let (x, y) = data(41);
         let diffs = PairwiseDifferences::new(x.as_ref());
-        let posterior = Posterior {
-            diffs: &diffs,
-            y: &y,
-            noise_variance: 1e-4,
-            prior: Prior::default(),
-        };
+        let posterior = posterior(&diffs, &y);
         let (old_mode, warm) = warm_search(x.as_ref(), &posterior);
         let warm_logp = posterior.log_density(&warm);
         let (lo, hi) = posterior.bounds(2);
@@ -395,9 +404,7 @@ mod tests {
             .iter()
             .map(|p| crate::bench::functions::hartmann3(p))
             .collect();
-        let mean = raw.iter().sum::<f64>() / n as f64;
-        let sd = (raw.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n as f64).sqrt();
-        let y: Vec<f64> = raw.iter().map(|v| (v - mean) / sd).collect();
+        let (y, sd) = standardised(&raw);
         let x = to_matrix(&pts, 3);
         let diffs = PairwiseDifferences::new(x.as_ref());
         let posterior = Posterior {
@@ -431,23 +438,16 @@ mod tests {
         for seed in 0..3 {
             let n = 30;
             let mut pts = latin_hypercube(n, 2, &mut seeded_rng(&[300 + seed]));
-            let mut y: Vec<f64> = pts
+            let mut raw: Vec<f64> = pts
                 .iter()
                 .map(|p| (3.0 * p[0]).sin() + 0.5 * (2.0 * p[1]).cos())
                 .collect();
             pts.push(vec![pts[0][0] + 0.02, pts[0][1] + 0.01]);
-            y.push(y[0] + 3.0);
-            let mean = y.iter().sum::<f64>() / y.len() as f64;
-            let sd = (y.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / y.len() as f64).sqrt();
-            let y: Vec<f64> = y.iter().map(|v| (v - mean) / sd).collect();
+            raw.push(raw[0] + 3.0);
+            let (y, _) = standardised(&raw);
             let x = to_matrix(&pts, 2);
             let diffs = PairwiseDifferences::new(x.as_ref());
-            let posterior = Posterior {
-                diffs: &diffs,
-                y: &y,
-                noise_variance: 1e-4,
-                prior: Prior::default(),
-            };
+            let posterior = posterior(&diffs, &y);
             let (old_mode, warm) = warm_search(x.as_ref(), &posterior);
             let centre = posterior.prior.centre(2);
             let cold =
