@@ -393,9 +393,9 @@ mod tests {
     /// signal variance growing together), which no single-axis move climbs. A warm search from
     /// the mode of the data without its last point (the engine benchmark's data: Hartmann-3,
     /// 160 points, standardised, the default observation noise) gains at least half of what a
-    /// long search (300 slice sweeps from the warm result, then the compass from half a log
-    /// unit) reaches. (The long search finds nothing higher here; with the MAP's compass
-    /// skipping non-concave models the test fails: 0.96 of 4.66 nats.)
+    /// long search (300 slice sweeps from the warm result, then the compass from half of each
+    /// coordinate's range) reaches. (The long search finds nothing higher here; with the MAP's
+    /// compass skipping non-concave models the test fails: 0.96 of 4.66 nats.)
     #[test]
     fn a_warm_map_search_climbs_the_ridge_of_nearly_noise_free_data() {
         let n = 160;
