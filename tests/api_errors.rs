@@ -184,6 +184,22 @@ async fn bad_requests_get_problem_bodies_and_change_nothing(backend: Backend) {
         .expect(422, "invalid-request")
         .at("/initial_design"),
         case(
+            "negative particle count",
+            "POST",
+            s.clone(),
+            r#"{"name": "a", "parameters": [{"name": "x", "low": 0, "high": 1}], "hyperparameters": {"mode": "mcmc", "particles": -1}}"#,
+        )
+        .expect(422, "invalid-request")
+        .at("/hyperparameters/particles"),
+        case(
+            "length-scales not a list",
+            "POST",
+            s.clone(),
+            r#"{"name": "a", "parameters": [{"name": "x", "low": 0, "high": 1}], "hyperparameters": {"mode": "fixed", "length_scales": 0.5, "signal_variance": 1}}"#,
+        )
+        .expect(422, "invalid-request")
+        .at("/hyperparameters/length_scales"),
+        case(
             "unknown field",
             "POST",
             s.clone(),
@@ -221,10 +237,10 @@ async fn bad_requests_get_problem_bodies_and_change_nothing(backend: Backend) {
             .at("/outcome/value"),
         case("quality as a string", "POST", tell.clone(), r#"{"outcome": {"kind": "quality", "value": "NaN"}}"#)
             .expect(422, "invalid-request")
-            .at("/outcome"),
+            .at("/outcome/value"),
         case("negative contacts", "POST", tell.clone(), r#"{"outcome": {"kind": "collision", "contacts": -2}}"#)
             .expect(422, "invalid-request")
-            .at("/outcome"),
+            .at("/outcome/contacts"),
         case("a NUL in a failure reason", "POST", tell.clone(), r#"{"outcome": {"kind": "failed", "reason": "gripper\u0000jam"}}"#)
             .expect(422, "invalid-request")
             .at("/outcome/reason"),

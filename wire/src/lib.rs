@@ -9,6 +9,8 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 use utoipa::{IntoParams, ToSchema};
 
+mod tagged;
+
 /// Identifier of a study or a trial.
 pub type Id = i64;
 
@@ -84,7 +86,8 @@ pub enum SigmaPointBounds {
 }
 
 /// How the Gaussian process's kernel hyperparameters are chosen.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+// Decoded field by field (`tagged.rs`), so that a bad field is named by its own path.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
 #[serde(tag = "mode", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Hyperparameters {
     /// Marginalised by slice sampling with `particles` chains; `burn_in` sweeps on the first fit,
@@ -278,7 +281,8 @@ pub enum TrialOrigin {
 }
 
 /// The observed result of a trial.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+// Decoded field by field (`tagged.rs`), so that a bad field is named by its own path.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Outcome {
     /// A measured quality (finite), maximised as is.
