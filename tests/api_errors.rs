@@ -176,6 +176,14 @@ async fn bad_requests_get_problem_bodies_and_change_nothing(backend: Backend) {
         .expect(422, "invalid-request")
         .at("/input_noise"),
         case(
+            "input noise with a string in its list",
+            "POST",
+            s.clone(),
+            r#"{"name": "a", "parameters": [{"name": "x", "low": 0, "high": 1}, {"name": "y", "low": 0, "high": 1}], "input_noise": [0.1, "a"]}"#,
+        )
+        .expect(422, "invalid-request")
+        .at("/input_noise/1"),
+        case(
             "negative initial design",
             "POST",
             s.clone(),
@@ -227,6 +235,9 @@ async fn bad_requests_get_problem_bodies_and_change_nothing(backend: Backend) {
         // Tell.
         case("outcome missing", "POST", tell.clone(), "{}").expect(422, "invalid-request"),
         case("unknown outcome kind", "POST", tell.clone(), r#"{"outcome": {"kind": "great"}}"#)
+            .expect(422, "invalid-request")
+            .at("/outcome/kind"),
+        case("outcome kind not a string", "POST", tell.clone(), r#"{"outcome": {"kind": 1, "value": 1}}"#)
             .expect(422, "invalid-request")
             .at("/outcome/kind"),
         case("quality missing its value", "POST", tell.clone(), r#"{"outcome": {"kind": "quality"}}"#)

@@ -569,7 +569,7 @@ pub fn refine(
     let lower = vec![0.0; dims];
     let upper = vec![1.0; dims];
     // The acquisition keeps Skip: the paper experiment's figures (docs/experiment) come from
-    // it, and Shift measured no faster here (README, "The MAP search on its ridge").
+    // it, and Shift measured no faster here (docs/benchmarks.md, "The MAP search on its ridge").
     let compass = CompassSettings {
         initial_step: stage.spacing() / 2.0,
         min_step: settings.min_step,

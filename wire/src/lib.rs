@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 use utoipa::{IntoParams, ToSchema};
 
-mod tagged;
+mod decode;
 
 /// Identifier of a study or a trial.
 pub type Id = i64;
@@ -40,7 +40,8 @@ pub enum Strategy {
 }
 
 /// Input noise sigma_x in unit-cube units: one value for every parameter, or one per parameter.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+// Decoded by hand (`decode.rs`), so that a bad entry is named by its own path.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
 #[serde(untagged)]
 pub enum InputNoise {
     Uniform(f64),
@@ -86,7 +87,7 @@ pub enum SigmaPointBounds {
 }
 
 /// How the Gaussian process's kernel hyperparameters are chosen.
-// Decoded field by field (`tagged.rs`), so that a bad field is named by its own path.
+// Decoded field by field (`decode.rs`), so that a bad field is named by its own path.
 #[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
 #[serde(tag = "mode", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Hyperparameters {
@@ -281,7 +282,7 @@ pub enum TrialOrigin {
 }
 
 /// The observed result of a trial.
-// Decoded field by field (`tagged.rs`), so that a bad field is named by its own path.
+// Decoded field by field (`decode.rs`), so that a bad field is named by its own path.
 #[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Outcome {

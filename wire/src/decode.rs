@@ -1,22 +1,27 @@
-//! Decoders for the API's two internally tagged objects: [`Outcome`] (tag `kind`) and
-//! [`Hyperparameters`] (tag `mode`).
+//! Hand-written decoders for the wire types whose derived decoders would lose the path of
+//! the field at fault: the two internally tagged objects, [`Outcome`] (tag `kind`) and
+//! [`Hyperparameters`] (tag `mode`), and the untagged [`InputNoise`].
 //!
-//! serde's derived decoder for an internally tagged enum buffers the whole object before it
-//! reads the tag, so a deserializer that tracks paths (the server names the field at fault in
-//! its problem bodies) loses the path below the object: `{"kind": "collision", "contacts": -1}`
-//! was refused at `/outcome`. These decoders read each field straight into its type, so the
-//! same refusal is at `/outcome/contacts`. They take and refuse what the derived decoders
-//! took and refused for objects: unknown, repeated and missing fields are errors, and so is a
-//! field of another variant. What lets a field be read before the tag is known is that no two
-//! variants share a field name. (Unlike the derived decoders, they take only JSON objects, not
-//! arrays, which the API never documented.) Encoding stays derived.
+//! serde's derived decoders for these buffer what they read (an internally tagged enum every
+//! field but the tag, while it looks for the tag; an untagged one the whole value, to try each
+//! variant in turn), so a deserializer that tracks paths (the server names the field at fault
+//! in its problem bodies) loses the path below them: `{"kind": "collision", "contacts": -1}`
+//! was refused at `/outcome`, and `"input_noise": [0.1, "a"]` at `/input_noise` with "data did
+//! not match any variant". These decoders read each field straight into its type, so the same
+//! refusals are at `/outcome/contacts` and `/input_noise/1`, saying what was expected.
+//!
+//! They take and refuse what the derived decoders took and refused: for the tagged objects,
+//! unknown, repeated and missing fields are errors, and so is a field of another variant;
+//! what lets a field be read before the tag is known is that no two variants share a field
+//! name. (Unlike the derived decoders, they take the tagged objects only as JSON objects, not
+//! as arrays, which the API never documented.) Encoding stays derived.
 
 use std::fmt;
 
 use serde::Deserialize;
-use serde::de::{self, Deserializer, MapAccess, Visitor};
+use serde::de::{self, Deserializer, IgnoredAny, MapAccess, SeqAccess, Visitor};
 
-use crate::{Hyperparameters, Outcome};
+use crate::{Hyperparameters, InputNoise, Outcome};
 
 /// Reads the value of a field that may appear once.
 fn once<'de, A, T>(map: &mut A, slot: &mut Option<T>, name: &'static str) -> Result<(), A::Error>
@@ -31,33 +36,43 @@ where
     Ok(())
 }
 
+/// Skips the value of a field no variant has, remembering the first such name.
+fn skip_unknown<'de, A: MapAccess<'de>>(
+    map: &mut A,
+    unknown: &mut Option<String>,
+    name: String,
+) -> Result<(), A::Error> {
+    unknown.get_or_insert(name);
+    map.next_value::<IgnoredAny>()?;
+    Ok(())
+}
+
 /// A required field's value.
 fn required<T, E: de::Error>(slot: Option<T>, name: &'static str) -> Result<T, E> {
     slot.ok_or_else(|| E::missing_field(name))
 }
 
-/// Refuses a field that is present but is not one of the variant's `fields`.
-fn only<E: de::Error>(fields: &'static [&'static str], present: &[(&str, bool)]) -> Result<(), E> {
-    match present
+/// Refuses a field that is present but is not one of the variant's `fields`: a field of
+/// another variant, or one that no variant has.
+fn only<E: de::Error>(
+    fields: &'static [&'static str],
+    present: &[(&str, bool)],
+    unknown: &Option<String>,
+) -> Result<(), E> {
+    let foreign = present
         .iter()
         .find(|(name, here)| *here && !fields.contains(name))
-    {
-        Some((name, _)) => Err(E::unknown_field(name, fields)),
+        .map(|(name, _)| *name);
+    match foreign.or(unknown.as_deref()) {
+        Some(name) => Err(E::unknown_field(name, fields)),
         None => Ok(()),
     }
 }
 
+/// The tag's values. Read as identifiers, as the derived decoder read them: a tag that is not a
+/// string is an invalid type at the tag's own path.
 #[derive(Deserialize)]
-#[serde(field_identifier, rename_all = "snake_case")]
-enum OutcomeField {
-    Kind,
-    Value,
-    Contacts,
-    Reason,
-}
-
-#[derive(Deserialize)]
-#[serde(rename_all = "snake_case")]
+#[serde(variant_identifier, rename_all = "snake_case")]
 enum OutcomeKind {
     Quality,
     Collision,
@@ -78,12 +93,14 @@ impl<'de> Deserialize<'de> for Outcome {
 
             fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Outcome, A::Error> {
                 let (mut kind, mut value, mut contacts, mut reason) = (None, None, None, None);
-                while let Some(field) = map.next_key()? {
-                    match field {
-                        OutcomeField::Kind => once(&mut map, &mut kind, "kind")?,
-                        OutcomeField::Value => once(&mut map, &mut value, "value")?,
-                        OutcomeField::Contacts => once(&mut map, &mut contacts, "contacts")?,
-                        OutcomeField::Reason => once(&mut map, &mut reason, "reason")?,
+                let mut unknown = None;
+                while let Some(key) = map.next_key::<String>()? {
+                    match key.as_str() {
+                        "kind" => once(&mut map, &mut kind, "kind")?,
+                        "value" => once(&mut map, &mut value, "value")?,
+                        "contacts" => once(&mut map, &mut contacts, "contacts")?,
+                        "reason" => once(&mut map, &mut reason, "reason")?,
+                        _ => skip_unknown(&mut map, &mut unknown, key)?,
                     }
                 }
                 let present = [
@@ -93,25 +110,25 @@ impl<'de> Deserialize<'de> for Outcome {
                 ];
                 Ok(match required(kind, "kind")? {
                     OutcomeKind::Quality => {
-                        only(&["value"], &present)?;
+                        only(&["value"], &present, &unknown)?;
                         Outcome::Quality {
                             value: required(value, "value")?,
                         }
                     }
                     OutcomeKind::Collision => {
-                        only(&["contacts"], &present)?;
+                        only(&["contacts"], &present, &unknown)?;
                         Outcome::Collision {
                             contacts: required(contacts, "contacts")?,
                         }
                     }
                     OutcomeKind::Failed => {
-                        only(&["reason"], &present)?;
+                        only(&["reason"], &present, &unknown)?;
                         Outcome::Failed {
                             reason: required(reason, "reason")?,
                         }
                     }
                     OutcomeKind::Abandoned => {
-                        only(&[], &present)?;
+                        only(&[], &present, &unknown)?;
                         Outcome::Abandoned {}
                     }
                 })
@@ -122,19 +139,9 @@ impl<'de> Deserialize<'de> for Outcome {
     }
 }
 
+/// The tag's values, read as identifiers (see [`OutcomeKind`]).
 #[derive(Deserialize)]
-#[serde(field_identifier, rename_all = "snake_case")]
-enum HyperparametersField {
-    Mode,
-    Particles,
-    BurnIn,
-    Sweeps,
-    LengthScales,
-    SignalVariance,
-}
-
-#[derive(Deserialize)]
-#[serde(rename_all = "snake_case")]
+#[serde(variant_identifier, rename_all = "snake_case")]
 enum HyperparametersMode {
     Mcmc,
     Map,
@@ -153,23 +160,24 @@ impl<'de> Deserialize<'de> for Hyperparameters {
             }
 
             fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Hyperparameters, A::Error> {
-                use HyperparametersField as F;
                 let mut mode = None;
                 // The MCMC counts are optional and may be null: `Some(None)` is a null.
                 let mut particles: Option<Option<u32>> = None;
                 let mut burn_in: Option<Option<u32>> = None;
                 let mut sweeps: Option<Option<u32>> = None;
                 let (mut length_scales, mut signal_variance) = (None, None);
-                while let Some(field) = map.next_key()? {
-                    match field {
-                        F::Mode => once(&mut map, &mut mode, "mode")?,
-                        F::Particles => once(&mut map, &mut particles, "particles")?,
-                        F::BurnIn => once(&mut map, &mut burn_in, "burn_in")?,
-                        F::Sweeps => once(&mut map, &mut sweeps, "sweeps")?,
-                        F::LengthScales => once(&mut map, &mut length_scales, "length_scales")?,
-                        F::SignalVariance => {
+                let mut unknown = None;
+                while let Some(key) = map.next_key::<String>()? {
+                    match key.as_str() {
+                        "mode" => once(&mut map, &mut mode, "mode")?,
+                        "particles" => once(&mut map, &mut particles, "particles")?,
+                        "burn_in" => once(&mut map, &mut burn_in, "burn_in")?,
+                        "sweeps" => once(&mut map, &mut sweeps, "sweeps")?,
+                        "length_scales" => once(&mut map, &mut length_scales, "length_scales")?,
+                        "signal_variance" => {
                             once(&mut map, &mut signal_variance, "signal_variance")?
                         }
+                        _ => skip_unknown(&mut map, &mut unknown, key)?,
                     }
                 }
                 let present = [
@@ -181,7 +189,7 @@ impl<'de> Deserialize<'de> for Hyperparameters {
                 ];
                 Ok(match required(mode, "mode")? {
                     HyperparametersMode::Mcmc => {
-                        only(&["particles", "burn_in", "sweeps"], &present)?;
+                        only(&["particles", "burn_in", "sweeps"], &present, &unknown)?;
                         Hyperparameters::Mcmc {
                             particles: particles.flatten(),
                             burn_in: burn_in.flatten(),
@@ -189,11 +197,11 @@ impl<'de> Deserialize<'de> for Hyperparameters {
                         }
                     }
                     HyperparametersMode::Map => {
-                        only(&[], &present)?;
+                        only(&[], &present, &unknown)?;
                         Hyperparameters::Map {}
                     }
                     HyperparametersMode::Fixed => {
-                        only(&["length_scales", "signal_variance"], &present)?;
+                        only(&["length_scales", "signal_variance"], &present, &unknown)?;
                         Hyperparameters::Fixed {
                             length_scales: required(length_scales, "length_scales")?,
                             signal_variance: required(signal_variance, "signal_variance")?,
@@ -207,12 +215,50 @@ impl<'de> Deserialize<'de> for Hyperparameters {
     }
 }
 
+impl<'de> Deserialize<'de> for InputNoise {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct InputNoiseVisitor;
+
+        impl<'de> Visitor<'de> for InputNoiseVisitor {
+            type Value = InputNoise;
+
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a number, or a list of numbers with one per parameter")
+            }
+
+            fn visit_f64<E: de::Error>(self, v: f64) -> Result<InputNoise, E> {
+                Ok(InputNoise::Uniform(v))
+            }
+
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<InputNoise, E> {
+                Ok(InputNoise::Uniform(v as f64))
+            }
+
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<InputNoise, E> {
+                Ok(InputNoise::Uniform(v as f64))
+            }
+
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<InputNoise, A::Error> {
+                // The length is checked against the study's parameters later; the body's size
+                // limit bounds it here.
+                let mut values = Vec::new();
+                while let Some(v) = seq.next_element()? {
+                    values.push(v);
+                }
+                Ok(InputNoise::PerParameter(values))
+            }
+        }
+
+        deserializer.deserialize_any(InputNoiseVisitor)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use serde::Deserialize;
     use serde_json::{Value, json};
 
-    use crate::{Hyperparameters, Outcome};
+    use crate::{Hyperparameters, InputNoise, Outcome};
 
     /// What serde derives for the two enums, to hold the hand-written decoders to.
     #[derive(Debug, PartialEq, Deserialize)]
@@ -242,38 +288,41 @@ mod tests {
         },
     }
 
-    /// Every object built from `tag`'s values and the given fields and values (each field
-    /// absent or with one of its values), plus an unknown field.
-    fn objects(tag: &str, tags: &[&str], fields: &[(&str, Vec<Value>)]) -> Vec<Value> {
-        let mut out: Vec<serde_json::Map<String, Value>> = vec![serde_json::Map::new()];
-        let mut with_tag = Vec::new();
-        for o in &out {
-            with_tag.push(o.clone());
-            for t in tags {
-                let mut o = o.clone();
-                o.insert(tag.to_owned(), json!(t));
-                with_tag.push(o);
-            }
-        }
-        out = with_tag;
-        for (name, values) in fields {
+    #[derive(Debug, PartialEq, Deserialize)]
+    #[serde(untagged)]
+    enum DerivedInputNoise {
+        Uniform(f64),
+        PerParameter(Vec<f64>),
+    }
+
+    /// Every object built from the tag (absent or one of `tags`) and the given fields (each
+    /// absent or with one of its values), each also with a field no variant has.
+    fn objects(tag: &str, tags: &[Value], fields: &[(&str, Vec<Value>)]) -> Vec<Value> {
+        let mut out = vec![serde_json::Map::new()];
+        for (name, values) in std::iter::once((tag, tags.to_vec())).chain(fields.iter().cloned()) {
             let mut next = Vec::new();
             for o in &out {
                 next.push(o.clone());
-                for v in values {
+                for v in &values {
                     let mut o = o.clone();
-                    o.insert((*name).to_owned(), v.clone());
+                    o.insert(name.to_owned(), v.clone());
                     next.push(o);
                 }
             }
             out = next;
         }
-        let mut unknown = out[out.len() - 1].clone();
-        unknown.insert("extra".to_owned(), json!(1));
-        out.push(unknown);
-        out.into_iter().map(Value::Object).collect()
+        let with_unknown = out.iter().map(|o| {
+            let mut o = o.clone();
+            o.insert("extra".to_owned(), json!(1));
+            o
+        });
+        let all: Vec<_> = out.iter().cloned().chain(with_unknown).collect();
+        all.into_iter().map(Value::Object).collect()
     }
 
+    /// Decodes every object's text with both decoders, as the server does (`from_str`): both
+    /// take it and agree on the value, or both refuse it with an error of the same category
+    /// (data or syntax, which the server answers with 422 and 400). Returns how many were taken.
     fn agree<Hand, Derived>(objects: &[Value], same: impl Fn(&Hand, &Derived) -> bool) -> usize
     where
         Hand: for<'de> Deserialize<'de> + std::fmt::Debug,
@@ -281,15 +330,18 @@ mod tests {
     {
         let mut taken = 0;
         for object in objects {
-            let hand = serde_json::from_value::<Hand>(object.clone());
-            let derived = serde_json::from_value::<Derived>(object.clone());
+            let text = object.to_string();
+            let hand = serde_json::from_str::<Hand>(&text);
+            let derived = serde_json::from_str::<Derived>(&text);
             match (&hand, &derived) {
                 (Ok(h), Ok(d)) => {
-                    assert!(same(h, d), "{object}: {h:?} against {d:?}");
+                    assert!(same(h, d), "{text}: {h:?} against {d:?}");
                     taken += 1;
                 }
-                (Err(_), Err(_)) => {}
-                _ => panic!("{object}: {hand:?} against {derived:?}"),
+                (Err(h), Err(d)) => {
+                    assert_eq!(h.classify(), d.classify(), "{text}: {h} against {d}")
+                }
+                _ => panic!("{text}: {hand:?} against {derived:?}"),
             }
         }
         taken
@@ -299,7 +351,15 @@ mod tests {
     fn outcomes_decode_as_the_derived_decoder_did() {
         let objects = objects(
             "kind",
-            &["quality", "collision", "failed", "abandoned", "great"],
+            &[
+                json!("quality"),
+                json!("collision"),
+                json!("failed"),
+                json!("abandoned"),
+                json!("great"),
+                json!(1),
+                json!({"quality": null}),
+            ],
             &[
                 ("value", vec![json!(0.25), json!("NaN")]),
                 ("contacts", vec![json!(3), json!(-1)]),
@@ -324,10 +384,17 @@ mod tests {
     fn hyperparameters_decode_as_the_derived_decoder_did() {
         let objects = objects(
             "mode",
-            &["mcmc", "map", "fixed", "mle"],
+            &[
+                json!("mcmc"),
+                json!("map"),
+                json!("fixed"),
+                json!("mle"),
+                json!(null),
+            ],
             &[
                 ("particles", vec![json!(10), json!(null), json!(-1)]),
                 ("burn_in", vec![json!(100)]),
+                ("sweeps", vec![json!(2)]),
                 ("length_scales", vec![json!([0.5, 1.0]), json!(0.5)]),
                 ("signal_variance", vec![json!(2.0)]),
             ],
@@ -359,9 +426,40 @@ mod tests {
                 ) => (length_scales, signal_variance) == (l, s),
                 _ => false,
             });
-        // MCMC with particles absent, 10 or null, times burn-in absent or 100: 6; map: 1;
-        // fixed with its two good fields: 1.
-        assert_eq!(taken, 8);
+        // MCMC with particles absent, 10 or null, burn-in absent or 100, sweeps absent or 2:
+        // 12; map: 1; fixed with its two good fields: 1.
+        assert_eq!(taken, 14);
+    }
+
+    #[test]
+    fn input_noise_decodes_as_the_derived_decoder_did() {
+        let values = [
+            json!(0.03),
+            json!(0),
+            json!(-1),
+            json!(18446744073709551615u64),
+            json!([]),
+            json!([0.01, 0.02, 3]),
+            json!([0.01, "a"]),
+            json!([[0.01]]),
+            json!("0.03"),
+            json!(null),
+            json!({"x": 0.03}),
+            json!(true),
+        ];
+        let taken = agree::<InputNoise, DerivedInputNoise>(&values, |h, d| match (h, d) {
+            (InputNoise::Uniform(a), DerivedInputNoise::Uniform(b)) => a == b,
+            (InputNoise::PerParameter(a), DerivedInputNoise::PerParameter(b)) => a == b,
+            _ => false,
+        });
+        assert_eq!(taken, 6);
+        let error = serde_json::from_str::<InputNoise>("[0.01, \"a\"]").unwrap_err();
+        assert!(
+            error
+                .to_string()
+                .contains("invalid type: string \"a\", expected f64"),
+            "{error}"
+        );
     }
 
     #[test]
@@ -390,6 +488,15 @@ mod tests {
             error
                 .to_string()
                 .contains("unknown field `contacts`, expected `value`"),
+            "{error}"
+        );
+        // A field no variant has is named with the fields of the variant told.
+        let error = serde_json::from_value::<Outcome>(json!({"kind": "abandoned", "extra": 1}))
+            .unwrap_err();
+        assert!(
+            error
+                .to_string()
+                .contains("unknown field `extra`, there are no fields"),
             "{error}"
         );
     }
