@@ -184,6 +184,29 @@ async fn bad_requests_get_problem_bodies_and_change_nothing(backend: Backend) {
         .expect(422, "invalid-request")
         .at("/input_noise/1"),
         case(
+            "a number for a penalty scale",
+            "POST",
+            s.clone(),
+            r#"{"name": "a", "parameters": [{"name": "x", "low": 0, "high": 1}], "collision_penalty": {"scale": 3}}"#,
+        )
+        .expect(422, "invalid-request")
+        .at("/collision_penalty/scale"),
+        case(
+            "a boolean for a strategy",
+            "POST",
+            s.clone(),
+            r#"{"name": "a", "parameters": [{"name": "x", "low": 0, "high": 1}], "strategy": true}"#,
+        )
+        .expect(422, "invalid-request")
+        .at("/strategy"),
+        case(
+            "a number for a strategy in a broken document",
+            "POST",
+            s.clone(),
+            r#"{"name": "a", "parameters": [{"name": "x", "low": 0, "high": 1}], "strategy": 1"#,
+        )
+        .expect(400, "malformed-json"),
+        case(
             "negative initial design",
             "POST",
             s.clone(),

@@ -3,7 +3,7 @@
 use axum::body::Bytes;
 use axum::extract::{FromRequest, FromRequestParts, Request};
 use axum::http::{StatusCode, header, request::Parts};
-use serde::de::DeserializeOwned;
+use serde::de::{DeserializeOwned, IgnoredAny};
 use serde_json::error::Category;
 
 use super::AppState;
@@ -61,6 +61,12 @@ fn check_json_content_type(request: &Request) -> Result<(), ApiError> {
 /// Parses a JSON document into `T`, naming the field at fault. Every request body of this API
 /// is a JSON object: anything else (an array, which serde would read as a struct's fields in
 /// order, a string, a number) is refused.
+///
+/// The document is checked to be well-formed JSON first (a pass that allocates nothing), so
+/// that a 400 means the JSON itself is broken and a 422 that a value in it is wrong: serde_json
+/// reports two kinds of wrong value as syntax errors: a number, boolean or array where one of
+/// a fixed list of strings goes ("expected value", which well-formed JSON cannot otherwise
+/// cause), and a number beyond the range of a 64-bit float.
 pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
     let first = bytes.iter().find(|b| !b.is_ascii_whitespace());
     if first != Some(&b'{') {
@@ -74,18 +80,19 @@ pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
             "the request body must be a JSON object ({...})",
         ));
     }
+    serde_json::from_slice::<IgnoredAny>(bytes).map_err(|e| match e.classify() {
+        Category::Eof => ApiError::MalformedJson(format!("malformed JSON: unexpected end: {e}")),
+        _ => ApiError::MalformedJson(format!("malformed JSON: {e}")),
+    })?;
     let mut deserializer = serde_json::Deserializer::from_slice(bytes);
-    let value = serde_path_to_error::deserialize(&mut deserializer).map_err(|e| {
+    serde_path_to_error::deserialize(&mut deserializer).map_err(|e| {
         let pointer = json_pointer(e.path());
         let inner = e.into_inner();
         json_error(&pointer, &inner)
-    })?;
-    deserializer
-        .end()
-        .map_err(|e| ApiError::MalformedJson(format!("malformed JSON: {e}")))?;
-    Ok(value)
+    })
 }
 
+/// The problem for an error of the typed pass over a well-formed document, at `pointer`.
 fn json_error(pointer: &str, error: &serde_json::Error) -> ApiError {
     let at = if pointer.is_empty() {
         String::new()
@@ -97,16 +104,24 @@ fn json_error(pointer: &str, error: &serde_json::Error) -> ApiError {
     } else {
         format!("{pointer}: ")
     };
+    let message = error.to_string();
     match error.classify() {
         Category::Data => ApiError::invalid(pointer, format!("{field}{error}")),
         // serde_json refuses numbers that overflow f64 (such as 1e999) as a syntax error; they
         // are the only way JSON can spell a non-finite number.
-        Category::Syntax if error.to_string().starts_with("number out of range") => {
-            ApiError::invalid(
-                pointer,
-                format!("number{at} is not finite (out of the range of a 64-bit float): {error}"),
-            )
-        }
+        Category::Syntax if message.starts_with("number out of range") => ApiError::invalid(
+            pointer,
+            format!("number{at} is not finite (out of the range of a 64-bit float): {error}"),
+        ),
+        // In a well-formed document, what serde_json says when a field that takes one of a
+        // fixed list of strings gets a number, a boolean, null or an array.
+        Category::Syntax if message.starts_with("expected value") => ApiError::invalid(
+            pointer,
+            format!(
+                "{field}a value of the wrong type: this field takes one of the strings the API lists for it ({error})"
+            ),
+        ),
+        // What the well-formedness pass lets through, such as a string that is not UTF-8.
         Category::Syntax | Category::Io => {
             ApiError::MalformedJson(format!("malformed JSON: {error}"))
         }
