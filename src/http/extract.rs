@@ -63,10 +63,10 @@ fn check_json_content_type(request: &Request) -> Result<(), ApiError> {
 /// order, a string, a number) is refused.
 ///
 /// The document is checked to be well-formed JSON first (a pass that allocates nothing), so
-/// that a 400 means the JSON itself is broken and a 422 that a value in it is wrong: serde_json
-/// reports two kinds of wrong value as syntax errors: a number, boolean or array where one of
-/// a fixed list of strings goes ("expected value", which well-formed JSON cannot otherwise
-/// cause), and a number beyond the range of a 64-bit float.
+/// that a 400 means the JSON itself is broken and a 422 that a value in it is wrong. serde_json
+/// reports two kinds of wrong value as syntax errors, which the typed pass turns into 422s: a
+/// number, boolean or array where one of a fixed list of strings goes ("expected value", which
+/// well-formed JSON cannot otherwise cause), and a number beyond the range of a 64-bit float.
 pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
     let first = bytes.iter().find(|b| !b.is_ascii_whitespace());
     if first != Some(&b'{') {
