@@ -80,10 +80,7 @@ pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
             "the request body must be a JSON object ({...})",
         ));
     }
-    serde_json::from_slice::<IgnoredAny>(bytes).map_err(|e| match e.classify() {
-        Category::Eof => ApiError::MalformedJson(format!("malformed JSON: unexpected end: {e}")),
-        _ => ApiError::MalformedJson(format!("malformed JSON: {e}")),
-    })?;
+    serde_json::from_slice::<IgnoredAny>(bytes).map_err(|e| malformed(&e))?;
     let mut deserializer = serde_json::Deserializer::from_slice(bytes);
     serde_path_to_error::deserialize(&mut deserializer).map_err(|e| {
         let pointer = json_pointer(e.path());
@@ -122,12 +119,17 @@ fn json_error(pointer: &str, error: &serde_json::Error) -> ApiError {
             ),
         ),
         // What the well-formedness pass lets through, such as a string that is not UTF-8.
-        Category::Syntax | Category::Io => {
-            ApiError::MalformedJson(format!("malformed JSON: {error}"))
-        }
+        Category::Syntax | Category::Io | Category::Eof => malformed(error),
+    }
+}
+
+/// The 400 for a document that is not well-formed JSON.
+fn malformed(error: &serde_json::Error) -> ApiError {
+    match error.classify() {
         Category::Eof => {
             ApiError::MalformedJson(format!("malformed JSON: unexpected end: {error}"))
         }
+        _ => ApiError::MalformedJson(format!("malformed JSON: {error}")),
     }
 }
 
