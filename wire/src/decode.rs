@@ -255,13 +255,14 @@ impl<'de> Deserialize<'de> for InputNoise {
 
 #[cfg(test)]
 mod tests {
-    use serde::Deserialize;
+    use serde::{Deserialize, Serialize};
     use serde_json::{Value, json};
 
     use crate::{Hyperparameters, InputNoise, Outcome};
 
-    /// What serde derives for the two enums, to hold the hand-written decoders to.
-    #[derive(Debug, PartialEq, Deserialize)]
+    /// What serde derives for the three types, to hold the hand-written decoders to (encoded
+    /// as the wire types encode).
+    #[derive(Debug, Deserialize, Serialize)]
     #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
     enum DerivedOutcome {
         Quality { value: f64 },
@@ -270,15 +271,15 @@ mod tests {
         Abandoned {},
     }
 
-    #[derive(Debug, PartialEq, Deserialize)]
+    #[derive(Debug, Deserialize, Serialize)]
     #[serde(tag = "mode", rename_all = "snake_case", deny_unknown_fields)]
     enum DerivedHyperparameters {
         Mcmc {
-            #[serde(default)]
+            #[serde(default, skip_serializing_if = "Option::is_none")]
             particles: Option<u32>,
-            #[serde(default)]
+            #[serde(default, skip_serializing_if = "Option::is_none")]
             burn_in: Option<u32>,
-            #[serde(default)]
+            #[serde(default, skip_serializing_if = "Option::is_none")]
             sweeps: Option<u32>,
         },
         Map {},
@@ -288,7 +289,7 @@ mod tests {
         },
     }
 
-    #[derive(Debug, PartialEq, Deserialize)]
+    #[derive(Debug, Deserialize, Serialize)]
     #[serde(untagged)]
     enum DerivedInputNoise {
         Uniform(f64),
@@ -321,12 +322,13 @@ mod tests {
     }
 
     /// Decodes every object's text with both decoders, as the server does (`from_str`): both
-    /// take it and agree on the value, or both refuse it with an error of the same category
-    /// (data or syntax, which the server answers with 422 and 400). Returns how many were taken.
-    fn agree<Hand, Derived>(objects: &[Value], same: impl Fn(&Hand, &Derived) -> bool) -> usize
+    /// take it and agree on the value (compared by encoding each, which the mirrors do as the
+    /// wire types do), or both refuse it with an error of the same category (data or syntax,
+    /// which the server answers with 422 and 400). Returns how many were taken.
+    fn agree<Hand, Derived>(objects: &[Value]) -> usize
     where
-        Hand: for<'de> Deserialize<'de> + std::fmt::Debug,
-        Derived: for<'de> Deserialize<'de> + std::fmt::Debug,
+        Hand: for<'de> Deserialize<'de> + Serialize + std::fmt::Debug,
+        Derived: for<'de> Deserialize<'de> + Serialize + std::fmt::Debug,
     {
         let mut taken = 0;
         for object in objects {
@@ -335,7 +337,11 @@ mod tests {
             let derived = serde_json::from_str::<Derived>(&text);
             match (&hand, &derived) {
                 (Ok(h), Ok(d)) => {
-                    assert!(same(h, d), "{text}: {h:?} against {d:?}");
+                    assert_eq!(
+                        serde_json::to_value(h).unwrap(),
+                        serde_json::to_value(d).unwrap(),
+                        "{text}: {h:?} against {d:?}"
+                    );
                     taken += 1;
                 }
                 (Err(h), Err(d)) => {
@@ -366,15 +372,7 @@ mod tests {
                 ("reason", vec![json!("jam"), json!(null)]),
             ],
         );
-        let taken = agree::<Outcome, DerivedOutcome>(&objects, |h, d| match (h, d) {
-            (Outcome::Quality { value: a }, DerivedOutcome::Quality { value: b }) => a == b,
-            (Outcome::Collision { contacts: a }, DerivedOutcome::Collision { contacts: b }) => {
-                a == b
-            }
-            (Outcome::Failed { reason: a }, DerivedOutcome::Failed { reason: b }) => a == b,
-            (Outcome::Abandoned {}, DerivedOutcome::Abandoned {}) => true,
-            _ => false,
-        });
+        let taken = agree::<Outcome, DerivedOutcome>(&objects);
         // One of each kind: the quality, the collision and the failure with their good value,
         // and the abandoned trial with no field.
         assert_eq!(taken, 4);
@@ -399,33 +397,7 @@ mod tests {
                 ("signal_variance", vec![json!(2.0)]),
             ],
         );
-        let taken =
-            agree::<Hyperparameters, DerivedHyperparameters>(&objects, |h, d| match (h, d) {
-                (
-                    Hyperparameters::Mcmc {
-                        particles,
-                        burn_in,
-                        sweeps,
-                    },
-                    DerivedHyperparameters::Mcmc {
-                        particles: p,
-                        burn_in: b,
-                        sweeps: s,
-                    },
-                ) => (particles, burn_in, sweeps) == (p, b, s),
-                (Hyperparameters::Map {}, DerivedHyperparameters::Map {}) => true,
-                (
-                    Hyperparameters::Fixed {
-                        length_scales,
-                        signal_variance,
-                    },
-                    DerivedHyperparameters::Fixed {
-                        length_scales: l,
-                        signal_variance: s,
-                    },
-                ) => (length_scales, signal_variance) == (l, s),
-                _ => false,
-            });
+        let taken = agree::<Hyperparameters, DerivedHyperparameters>(&objects);
         // MCMC with particles absent, 10 or null, burn-in absent or 100, sweeps absent or 2:
         // 12; map: 1; fixed with its two good fields: 1.
         assert_eq!(taken, 14);
@@ -447,11 +419,7 @@ mod tests {
             json!({"x": 0.03}),
             json!(true),
         ];
-        let taken = agree::<InputNoise, DerivedInputNoise>(&values, |h, d| match (h, d) {
-            (InputNoise::Uniform(a), DerivedInputNoise::Uniform(b)) => a == b,
-            (InputNoise::PerParameter(a), DerivedInputNoise::PerParameter(b)) => a == b,
-            _ => false,
-        });
+        let taken = agree::<InputNoise, DerivedInputNoise>(&values);
         assert_eq!(taken, 6);
         let error = serde_json::from_str::<InputNoise>("[0.01, \"a\"]").unwrap_err();
         assert!(
