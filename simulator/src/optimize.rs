@@ -88,6 +88,10 @@ pub struct EngineOptions {
     /// Sigma points at the boundary: unclipped (the server's default) or clipped.
     #[arg(long, value_parser = wire_enum::<SigmaPointBounds>)]
     pub sigma_points: Option<SigmaPointBounds>,
+    /// The unscented transform's k (paper eq. 5-6; the server's default 1, the method authors'
+    /// value).
+    #[arg(long)]
+    pub sigma_point_k: Option<f64>,
     /// Separation of suggestions from observed and pending points, in input-noise standard
     /// deviations (the server's default 0.5; 0 allows replicates).
     #[arg(long)]
@@ -118,6 +122,7 @@ impl EngineOptions {
         StudyCreate {
             collision_penalty,
             sigma_points: self.sigma_points,
+            sigma_point_k: self.sigma_point_k,
             min_separation: self.min_separation.or(min_separation),
             stagnation_jump: self.stagnation_jump,
             observation_noise: self.observation_noise,
@@ -570,4 +575,40 @@ pub fn run_with_progress(args: &Args, bar: &ProgressBar) -> Result<Summary> {
         incumbent,
         out,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The options replace only the settings they name; `--paper` sets the paper's three and
+    /// the single options override it.
+    #[test]
+    fn engine_options_override_only_what_they_name() {
+        let create = StudyCreate {
+            collision_penalty: Some(CollisionPenalty {
+                enabled: Some(true),
+                ..CollisionPenalty::default()
+            }),
+            ..StudyCreate::new("s", Vec::new())
+        };
+        assert_eq!(EngineOptions::default().apply(create.clone()), create);
+
+        let options = EngineOptions {
+            paper: true,
+            sigma_point_k: Some(0.0),
+            min_separation: Some(1.0),
+            ..EngineOptions::default()
+        };
+        let applied = options.apply(create.clone());
+        let penalty = applied.collision_penalty.expect("a penalty");
+        assert_eq!(
+            (penalty.enabled, penalty.scale),
+            (Some(true), Some(PenaltyScale::Absolute))
+        );
+        assert_eq!(applied.sigma_point_k, Some(0.0));
+        assert_eq!(applied.min_separation, Some(1.0));
+        assert_eq!(applied.prior_mean_depth, Some(0.0));
+        assert_eq!(applied.stagnation_jump, None);
+    }
 }

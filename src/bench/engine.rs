@@ -41,6 +41,9 @@ pub struct EngineBenchArgs {
     /// Dimensions: 3 times Hartmann-3, any other number a Styblinski-Tang function.
     #[arg(long, default_value_t = 3)]
     pub dims: usize,
+    /// The unscented transform's k (default: a study's default, 1).
+    #[arg(long)]
+    pub sigma_point_k: Option<f64>,
     /// Also write the results as JSON to this file.
     #[arg(long)]
     pub json: Option<std::path::PathBuf>,
@@ -72,6 +75,7 @@ pub struct EngineBenchReport {
     pub hyperparameters: String,
     pub particles: usize,
     pub sweeps_per_update: usize,
+    pub sigma_point_k: f64,
     pub global_evaluations: usize,
     pub threads: usize,
     pub results: Vec<SizeResult>,
@@ -110,6 +114,12 @@ pub fn run(args: &EngineBenchArgs) -> anyhow::Result<EngineBenchReport> {
         Space::MAX_DIMENSIONS
     );
     anyhow::ensure!(
+        args.sigma_point_k
+            .is_none_or(|k| (0.0..=bounds::SIGMA_POINT_K).contains(&k)),
+        "--sigma-point-k must be 0 to {}",
+        bounds::SIGMA_POINT_K
+    );
+    anyhow::ensure!(
         args.sizes.iter().all(|&n| n >= 2) && args.repeats >= 1,
         "--sizes must be 2 or more observations and --repeats at least 1"
     );
@@ -128,6 +138,9 @@ fn time_suggestions(args: &EngineBenchArgs) -> EngineBenchReport {
     let dims = args.dims;
     let strategy = args.strategy;
     let mut settings = EngineSettings::defaults(dims, strategy, 0);
+    if let Some(k) = args.sigma_point_k {
+        settings.sigma_point_k = k;
+    }
     if args.hyperparameters == "map" {
         settings.hyperparameters = Hyperparameters::Map;
     } else if let Hyperparameters::Mcmc { particles, .. } = &mut settings.hyperparameters {
@@ -189,6 +202,7 @@ fn time_suggestions(args: &EngineBenchArgs) -> EngineBenchReport {
         hyperparameters: args.hyperparameters.clone(),
         particles,
         sweeps_per_update: sweeps,
+        sigma_point_k: settings.sigma_point_k,
         global_evaluations: 500 * dims,
         threads: rayon::current_num_threads(),
         results,
@@ -202,12 +216,13 @@ pub fn print(report: &EngineBenchReport) {
         report.cpu, report.isa, ISA_CAP_VARIABLE
     );
     println!(
-        "engine: d = {}, {}, {} hyperparameters, m = {} particles, {} sweep(s) per update, {} global acquisition evaluations, {} threads",
+        "engine: d = {}, {}, {} hyperparameters, m = {} particles, {} sweep(s) per update, sigma points k = {}, {} global acquisition evaluations, {} threads",
         report.dims,
         report.strategy,
         report.hyperparameters,
         report.particles,
         report.sweeps_per_update,
+        report.sigma_point_k,
         report.global_evaluations,
         report.threads
     );
