@@ -10,7 +10,7 @@ use crate::math::seeded_rng;
 use crate::math::simd::{ISA_CAP_VARIABLE, Isa};
 use crate::study::engine::{AskContext, Engine, Observation};
 use crate::study::settings::{
-    DEFAULT_PARTICLES, EngineSettings, Hyperparameters, Strategy, bounds,
+    DEFAULT_PARTICLES, EngineSettings, Hyperparameters, Strategy, bounds, validate,
 };
 use crate::study::space::Space;
 
@@ -114,30 +114,21 @@ pub fn run(args: &EngineBenchArgs) -> anyhow::Result<EngineBenchReport> {
         Space::MAX_DIMENSIONS
     );
     anyhow::ensure!(
-        args.sigma_point_k
-            .is_none_or(|k| (0.0..=bounds::SIGMA_POINT_K).contains(&k)),
-        "--sigma-point-k must be 0 to {}",
-        bounds::SIGMA_POINT_K
-    );
-    anyhow::ensure!(
         args.sizes.iter().all(|&n| n >= 2) && args.repeats >= 1,
         "--sizes must be 2 or more observations and --repeats at least 1"
     );
+    let settings = bench_settings(args);
+    validate(args.dims, &settings).map_err(|e| anyhow::anyhow!("engine settings: {e}"))?;
     let mut pool = rayon::ThreadPoolBuilder::new();
     if let Some(threads) = args.threads {
         pool = pool.num_threads(threads);
     }
-    Ok(pool.build()?.install(|| time_suggestions(args)))
+    Ok(pool.build()?.install(|| time_suggestions(args, &settings)))
 }
 
-/// For each size n, the hyperparameters are fitted on n - 1 observations (untimed; MCMC: the
-/// chains burnt in); each repeat then restores that state and times `suggest` on n
-/// observations, which updates the hyperparameters on the new data (MCMC: one sweep of every
-/// chain; MAP: the mode searched again) and maximises the acquisition.
-fn time_suggestions(args: &EngineBenchArgs) -> EngineBenchReport {
-    let dims = args.dims;
-    let strategy = args.strategy;
-    let mut settings = EngineSettings::defaults(dims, strategy, 0);
+/// A study's defaults for the benchmark's dimensions and strategy, with the options' changes.
+fn bench_settings(args: &EngineBenchArgs) -> EngineSettings {
+    let mut settings = EngineSettings::defaults(args.dims, args.strategy, 0);
     if let Some(k) = args.sigma_point_k {
         settings.sigma_point_k = k;
     }
@@ -146,6 +137,16 @@ fn time_suggestions(args: &EngineBenchArgs) -> EngineBenchReport {
     } else if let Hyperparameters::Mcmc { particles, .. } = &mut settings.hyperparameters {
         *particles = args.particles;
     }
+    settings
+}
+
+/// For each size n, the hyperparameters are fitted on n - 1 observations (untimed; MCMC: the
+/// chains burnt in); each repeat then restores that state and times `suggest` on n
+/// observations, which updates the hyperparameters on the new data (MCMC: one sweep of every
+/// chain; MAP: the mode searched again) and maximises the acquisition.
+fn time_suggestions(args: &EngineBenchArgs, settings: &EngineSettings) -> EngineBenchReport {
+    let dims = args.dims;
+    let strategy = args.strategy;
     let objective = if dims == 3 {
         hartmann3
     } else {
@@ -235,5 +236,28 @@ pub fn print(report: &EngineBenchReport) {
             "{:>6} {:>8} {:>11.2} {:>9.2} {:>9.2}",
             r.observations, r.repeats, r.median_ms, r.p95_ms, r.min_ms
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The options are held to a study's own rules before anything is timed.
+    #[test]
+    fn settings_a_study_would_refuse_are_refused_before_any_timing() {
+        let args = EngineBenchArgs {
+            sizes: vec![40],
+            repeats: 1,
+            strategy: Strategy::Ubo,
+            hyperparameters: "mcmc".into(),
+            particles: DEFAULT_PARTICLES,
+            threads: Some(1),
+            dims: 3,
+            sigma_point_k: Some(bounds::SIGMA_POINT_K * 2.0),
+            json: None,
+        };
+        let error = run(&args).expect_err("k beyond its bound").to_string();
+        assert!(error.contains("sigma_point_k"), "{error}");
     }
 }
