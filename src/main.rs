@@ -260,8 +260,13 @@ async fn main() -> anyhow::Result<()> {
         Command::Bench { bench } => match bench {
             Bench::Http(args) => ubo::bench::http::run(args).await?,
             Bench::Engine(args) => {
+                use ubo::bench::engine::BenchData;
+                let data = match (&args.db, args.study) {
+                    (Some(db), Some(study)) => BenchData::stored(db, study).await?,
+                    _ => BenchData::synthetic(&args)?,
+                };
                 let report = tokio::task::spawn_blocking(move || {
-                    ubo::bench::engine::run(&args).map(|report| (report, args.json))
+                    ubo::bench::engine::run(&args, &data).map(|report| (report, args.json))
                 })
                 .await??;
                 ubo::bench::engine::print(&report.0);

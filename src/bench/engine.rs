@@ -1,13 +1,17 @@
 //! `ubo bench engine`: the time of one full suggestion (hyperparameter update plus acquisition
-//! maximisation) at growing data sizes, on the Hartmann-3 function scaled to [0, 1]^3.
+//! maximisation) at growing data sizes, on the Hartmann-3 function scaled to [0, 1]^3 or on a
+//! stored study's own data and settings (`--db`, `--study`).
 
 use std::time::Instant;
 
 use serde::Serialize;
 
+use crate::app::ObservationLog;
 use crate::math::design::latin_hypercube;
 use crate::math::seeded_rng;
 use crate::math::simd::{ISA_CAP_VARIABLE, Isa};
+use crate::storage::{Db, Durability, Location};
+use crate::study::Id;
 use crate::study::engine::{AskContext, Engine, Observation};
 use crate::study::settings::{
     DEFAULT_PARTICLES, EngineSettings, Hyperparameters, Strategy, bounds, validate,
@@ -26,24 +30,33 @@ pub struct EngineBenchArgs {
     #[arg(long, default_value_t = 15)]
     pub repeats: usize,
     /// Strategy to time: ubo or bo.
-    #[arg(long, default_value = "ubo", value_parser = parse_strategy)]
+    #[arg(long, default_value = "ubo", value_parser = parse_strategy, conflicts_with = "study")]
     pub strategy: Strategy,
     /// Hyperparameters: mcmc (chains advanced one sweep per suggestion, the default) or map
     /// (the posterior mode searched again for every suggestion, as MAP-EI peers do).
-    #[arg(long, default_value = "mcmc", value_parser = ["mcmc", "map"])]
+    #[arg(long, default_value = "mcmc", value_parser = ["mcmc", "map"], conflicts_with = "study")]
     pub hyperparameters: String,
     /// MCMC particles (chains).
-    #[arg(long, default_value_t = DEFAULT_PARTICLES)]
+    #[arg(long, default_value_t = DEFAULT_PARTICLES, conflicts_with = "study")]
     pub particles: usize,
     /// Worker threads (default: one per core).
     #[arg(long)]
     pub threads: Option<usize>,
     /// Dimensions: 3 times Hartmann-3, any other number a Styblinski-Tang function.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, conflicts_with = "study")]
     pub dims: usize,
     /// The unscented transform's k (default: a study's default, 1).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "study")]
     pub sigma_point_k: Option<f64>,
+    /// Time on this stored study's data and engine settings instead of a test function: at
+    /// each size n, its first n observations (their model targets as the whole study gives
+    /// them, the collision penalty scaled by all its qualities). Needs `--db`.
+    #[arg(long, requires = "db")]
+    pub study: Option<Id>,
+    /// The database holding `--study` (a SQLite file, e.g. an experiment's OUT/ubo.db, or a
+    /// postgres:// URL); it is opened, never written.
+    #[arg(long, requires = "study")]
+    pub db: Option<String>,
     /// Also write the results as JSON to this file.
     #[arg(long)]
     pub json: Option<std::path::PathBuf>,
@@ -70,9 +83,11 @@ pub struct EngineBenchReport {
     /// The CPU (its model name) and the instruction set the engine's loops ran on.
     pub cpu: String,
     pub isa: &'static str,
+    /// What the suggestions were timed on (see [`BenchData::label`]).
+    pub data: String,
     pub dims: usize,
     pub strategy: &'static str,
-    pub hyperparameters: String,
+    pub hyperparameters: &'static str,
     pub particles: usize,
     pub sweeps_per_update: usize,
     pub sigma_point_k: f64,
@@ -101,29 +116,97 @@ fn cpu_name() -> String {
         .unwrap_or_else(|| std::env::consts::ARCH.to_owned())
 }
 
-/// Runs the benchmark on `args.threads` worker threads.
-pub fn run(args: &EngineBenchArgs) -> anyhow::Result<EngineBenchReport> {
-    anyhow::ensure!(
-        (1..=bounds::PARTICLES).contains(&args.particles),
-        "--particles must be 1 to {}",
-        bounds::PARTICLES
-    );
-    anyhow::ensure!(
-        (1..=Space::MAX_DIMENSIONS).contains(&args.dims),
-        "--dims must be 1 to {}",
-        Space::MAX_DIMENSIONS
-    );
+/// The observations and engine settings suggestions are timed on.
+#[derive(Debug, Clone)]
+pub struct BenchData {
+    /// What they are: `hartmann-3` (or `styblinski-tang-D`) on a Latin hypercube, or `study ID
+    /// of DB`.
+    pub label: String,
+    pub dims: usize,
+    pub settings: EngineSettings,
+    pub observations: Vec<Observation>,
+}
+
+impl BenchData {
+    /// The test function's values on a seeded Latin hypercube of the largest size, with a
+    /// study's default settings changed by the options (checked by a study's own rules).
+    pub fn synthetic(args: &EngineBenchArgs) -> anyhow::Result<Self> {
+        anyhow::ensure!(
+            (1..=bounds::PARTICLES).contains(&args.particles),
+            "--particles must be 1 to {}",
+            bounds::PARTICLES
+        );
+        anyhow::ensure!(
+            (1..=Space::MAX_DIMENSIONS).contains(&args.dims),
+            "--dims must be 1 to {}",
+            Space::MAX_DIMENSIONS
+        );
+        let dims = args.dims;
+        let settings = bench_settings(args);
+        validate(dims, &settings).map_err(|e| anyhow::anyhow!("engine settings: {e}"))?;
+        let (objective, label): (fn(&[f64]) -> f64, String) = if dims == 3 {
+            (hartmann3, "hartmann-3".into())
+        } else {
+            (styblinski_tang, format!("styblinski-tang-{dims}"))
+        };
+        let max_n = args.sizes.iter().copied().max().unwrap_or(0);
+        let observations = latin_hypercube(max_n, dims, &mut seeded_rng(&[2024]))
+            .into_iter()
+            .map(|x| Observation {
+                y: objective(&x),
+                x,
+            })
+            .collect();
+        Ok(Self {
+            label,
+            dims,
+            settings,
+            observations,
+        })
+    }
+
+    /// Study `id`'s completed observations, as its engine takes them, and its engine settings.
+    pub async fn stored(db: &str, id: Id) -> anyhow::Result<Self> {
+        let location = Location::parse(db);
+        if let Location::Sqlite(path) = &location {
+            // Opening a SQLite path creates the file: a mistyped path would time nothing.
+            anyhow::ensure!(path.is_file(), "--db {db}: no such database file");
+        }
+        let db_handle = Db::open(&location, Durability::Process).await?;
+        let study = db_handle
+            .study(id)
+            .await?
+            .ok_or_else(|| anyhow::anyhow!("--study {id}: no such study in {db}"))?;
+        let mut log = ObservationLog::default();
+        log.refresh(&db_handle, &study).await?;
+        db_handle.close().await;
+        Ok(Self {
+            label: format!("study {id} of {db}"),
+            dims: study.space.dims(),
+            observations: log.data(&study.settings).observations,
+            settings: study.settings,
+        })
+    }
+}
+
+/// Runs the benchmark on `data`, on `args.threads` worker threads.
+pub fn run(args: &EngineBenchArgs, data: &BenchData) -> anyhow::Result<EngineBenchReport> {
     anyhow::ensure!(
         args.sizes.iter().all(|&n| n >= 2) && args.repeats >= 1,
         "--sizes must be 2 or more observations and --repeats at least 1"
     );
-    let settings = bench_settings(args);
-    validate(args.dims, &settings).map_err(|e| anyhow::anyhow!("engine settings: {e}"))?;
+    let largest = args.sizes.iter().copied().max().unwrap_or(0);
+    anyhow::ensure!(
+        largest <= data.observations.len(),
+        "--sizes: {} has {} observations, fewer than {largest}",
+        data.label,
+        data.observations.len()
+    );
     let mut pool = rayon::ThreadPoolBuilder::new();
     if let Some(threads) = args.threads {
         pool = pool.num_threads(threads);
     }
-    Ok(pool.build()?.install(|| time_suggestions(args, &settings)))
+    Ok(pool.build()?.install(|| time_suggestions(args, data)))
 }
 
 /// A study's defaults for the benchmark's dimensions and strategy, with the options' changes.
@@ -144,27 +227,20 @@ fn bench_settings(args: &EngineBenchArgs) -> EngineSettings {
 /// chains burnt in); each repeat then restores that state and times `suggest` on n
 /// observations, which updates the hyperparameters on the new data (MCMC: one sweep of every
 /// chain; MAP: the mode searched again) and maximises the acquisition.
-fn time_suggestions(args: &EngineBenchArgs, settings: &EngineSettings) -> EngineBenchReport {
-    let dims = args.dims;
-    let strategy = args.strategy;
-    let objective = if dims == 3 {
-        hartmann3
-    } else {
-        styblinski_tang
-    };
-    let max_n = args.sizes.iter().copied().max().unwrap_or(0);
-    let observations: Vec<Observation> = latin_hypercube(max_n, dims, &mut seeded_rng(&[2024]))
-        .into_iter()
-        .map(|x| Observation {
-            y: objective(&x),
-            x,
-        })
-        .collect();
-    let (particles, sweeps) = match &settings.hyperparameters {
+fn time_suggestions(args: &EngineBenchArgs, data: &BenchData) -> EngineBenchReport {
+    let BenchData {
+        dims,
+        settings,
+        observations,
+        ..
+    } = data;
+    let dims = *dims;
+    let (hyperparameters, particles, sweeps) = match &settings.hyperparameters {
         Hyperparameters::Mcmc {
             particles, sweeps, ..
-        } => (*particles, *sweeps),
-        _ => (1, 0),
+        } => ("mcmc", *particles, *sweeps),
+        Hyperparameters::Map => ("map", 1, 0),
+        Hyperparameters::Fixed { .. } => ("fixed", 1, 0),
     };
     let mut results = Vec::new();
     for &n in &args.sizes {
@@ -195,12 +271,13 @@ fn time_suggestions(args: &EngineBenchArgs, settings: &EngineSettings) -> Engine
     EngineBenchReport {
         cpu: cpu_name(),
         isa: Isa::widest().name(),
+        data: data.label.clone(),
         dims,
-        strategy: match strategy {
+        strategy: match settings.strategy {
             Strategy::Ubo => "ubo",
             Strategy::Bo => "bo",
         },
-        hyperparameters: args.hyperparameters.clone(),
+        hyperparameters,
         particles,
         sweeps_per_update: sweeps,
         sigma_point_k: settings.sigma_point_k,
@@ -216,6 +293,7 @@ pub fn print(report: &EngineBenchReport) {
         "cpu: {}; engine loops on {} (cap with {}=avx2|portable)",
         report.cpu, report.isa, ISA_CAP_VARIABLE
     );
+    println!("data: {}", report.data);
     println!(
         "engine: d = {}, {}, {} hyperparameters, m = {} particles, {} sweep(s) per update, sigma points k = {}, {} global acquisition evaluations, {} threads",
         report.dims,
@@ -241,23 +319,149 @@ pub fn print(report: &EngineBenchReport) {
 
 #[cfg(test)]
 mod tests {
+    use std::path::Path;
+
     use super::*;
 
     /// The options are held to a study's own rules before anything is timed.
     #[test]
     fn settings_a_study_would_refuse_are_refused_before_any_timing() {
         let args = EngineBenchArgs {
-            sizes: vec![40],
-            repeats: 1,
-            strategy: Strategy::Ubo,
-            hyperparameters: "mcmc".into(),
-            particles: DEFAULT_PARTICLES,
-            threads: Some(1),
-            dims: 3,
             sigma_point_k: Some(bounds::SIGMA_POINT_K * 2.0),
-            json: None,
+            ..parse(&[])
         };
-        let error = run(&args).expect_err("k beyond its bound").to_string();
+        let error = BenchData::synthetic(&args)
+            .expect_err("k beyond its bound")
+            .to_string();
         assert!(error.contains("sigma_point_k"), "{error}");
+    }
+
+    /// The benchmark's options as the command line gives them.
+    fn parse(options: &[&str]) -> EngineBenchArgs {
+        try_parse(options).expect("valid options")
+    }
+
+    fn try_parse(options: &[&str]) -> Result<EngineBenchArgs, clap::Error> {
+        #[derive(clap::Parser)]
+        struct Command {
+            #[command(flatten)]
+            args: EngineBenchArgs,
+        }
+        let argv = std::iter::once("engine").chain(options.iter().copied());
+        <Command as clap::Parser>::try_parse_from(argv).map(|c| c.args)
+    }
+
+    /// A stored study is timed on its own completed observations, as its engine takes them
+    /// (a failed trial left out, a collision a penalised target), with its own settings; the
+    /// options that would change them are refused with it, and so are sizes beyond its data.
+    #[tokio::test]
+    async fn a_stored_study_is_timed_on_its_own_data_and_settings() {
+        use crate::app::StudyRequest;
+        use crate::study::settings::SettingsRequest;
+        use crate::study::{Outcome, Parameter};
+
+        let dir = tempfile::tempdir().expect("a temporary directory");
+        let path = dir.path().join("bench.db");
+        let db = Db::open(&Location::Sqlite(path.clone()), Durability::Process)
+            .await
+            .expect("a new database");
+        let request = StudyRequest {
+            name: "stored".into(),
+            parameters: ["a", "b"]
+                .map(|name| Parameter {
+                    name: name.into(),
+                    low: -1.0,
+                    high: 1.0,
+                })
+                .to_vec(),
+            settings: SettingsRequest {
+                strategy: Some(Strategy::Bo),
+                seed: Some(5),
+                ..SettingsRequest::default()
+            },
+            budget: None,
+            lease_seconds: None,
+            metadata: None,
+        };
+        let study = db
+            .create_study(&request.checked().expect("a valid study"))
+            .await
+            .expect("stored");
+        let mut rng = seeded_rng(&[9]);
+        let points = latin_hypercube(12, 2, &mut rng);
+        for (i, x) in points.iter().enumerate() {
+            let outcome = match i {
+                3 => Outcome::Failed {
+                    reason: "the arm stopped".into(),
+                },
+                7 => Outcome::Collision { contacts: 2 },
+                _ => Outcome::Quality {
+                    value: x[0] - x[1] * x[1],
+                },
+            };
+            let lock = db.lock_study(study.id).await.expect("the lock");
+            db.import(lock, x, &outcome).await.expect("imported");
+        }
+        db.close().await;
+
+        let name = path.to_str().expect("a UTF-8 path");
+        let data = BenchData::stored(name, study.id).await.expect("the study");
+        assert_eq!(data.dims, 2);
+        assert_eq!(data.settings, study.settings);
+        assert_eq!(data.observations.len(), 11, "the failed trial left out");
+        let collision = &data.observations[6];
+        assert_eq!(collision.x, points[7]);
+        let lowest_quality = data
+            .observations
+            .iter()
+            .filter(|o| o.x != points[7])
+            .map(|o| o.y)
+            .fold(f64::INFINITY, f64::min);
+        assert!(collision.y < lowest_quality, "{collision:?} is penalised");
+
+        let args = parse(&[
+            "--db",
+            name,
+            "--study",
+            &study.id.to_string(),
+            "--sizes",
+            "8,11",
+        ]);
+        let args = EngineBenchArgs {
+            repeats: 2,
+            threads: Some(1),
+            ..args
+        };
+        let report = run(&args, &data).expect("timed");
+        assert_eq!(report.data, format!("study {} of {name}", study.id));
+        assert_eq!((report.dims, report.strategy), (2, "bo"));
+        let sizes: Vec<usize> = report.results.iter().map(|r| r.observations).collect();
+        assert_eq!(sizes, [8, 11]);
+
+        let too_many = EngineBenchArgs {
+            sizes: vec![12],
+            ..args
+        };
+        let error = run(&too_many, &data).expect_err("12 of 11").to_string();
+        assert!(error.contains("fewer than 12"), "{error}");
+        let missing = BenchData::stored(name, study.id + 1)
+            .await
+            .expect_err("no such study");
+        assert!(missing.to_string().contains("no such study"), "{missing}");
+        let typo = dir.path().join("typo.db");
+        let typo = typo.to_str().expect("a UTF-8 path");
+        assert!(BenchData::stored(typo, study.id).await.is_err());
+        assert!(
+            !Path::new(typo).exists(),
+            "a mistyped path creates no database"
+        );
+        for changed in [["--dims", "3"], ["--strategy", "ubo"], ["--particles", "4"]] {
+            let options = [&["--db", name, "--study", "1"][..], &changed[..]].concat();
+            assert!(try_parse(&options).is_err(), "{changed:?} with a study");
+        }
+        assert!(
+            try_parse(&["--study", "1"]).is_err(),
+            "a study needs its database"
+        );
     }
 }
