@@ -2,9 +2,14 @@
 //! maximisation) at growing data sizes, on the Hartmann-3 function scaled to [0, 1]^3 or on a
 //! stored study's own data and settings (`--db`, `--study`).
 
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use serde::Serialize;
+use tracing::{Level, Subscriber, span};
+use tracing_subscriber::filter::Targets;
+use tracing_subscriber::layer::{Context, Layer, SubscriberExt};
+use tracing_subscriber::registry::LookupSpan;
 
 use crate::app::ObservationLog;
 use crate::math::design::latin_hypercube;
@@ -12,7 +17,7 @@ use crate::math::seeded_rng;
 use crate::math::simd::{ISA_CAP_VARIABLE, Isa};
 use crate::storage::{Db, Durability, Location};
 use crate::study::Id;
-use crate::study::engine::{AskContext, Engine, Observation};
+use crate::study::engine::{AskContext, Engine, Observation, stage};
 use crate::study::settings::{
     DEFAULT_PARTICLES, EngineSettings, Hyperparameters, Strategy, bounds, validate,
 };
@@ -57,6 +62,11 @@ pub struct EngineBenchArgs {
     /// postgres:// URL); it is opened, never written.
     #[arg(long, requires = "study")]
     pub db: Option<String>,
+    /// Also time each stage of a suggestion (the hyperparameter update, the mixture, the
+    /// incumbents, the maximiser's global stage, settle and local stage) and report their
+    /// medians.
+    #[arg(long)]
+    pub stages: bool,
     /// Also write the results as JSON to this file.
     #[arg(long)]
     pub json: Option<std::path::PathBuf>,
@@ -75,6 +85,10 @@ pub struct SizeResult {
     pub median_ms: f64,
     pub p95_ms: f64,
     pub min_ms: f64,
+    /// With `--stages`: the median time of each stage that ran, in the order a suggestion runs
+    /// them (stages run one after another, so a repeat's stages add up to less than its total).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stages_ms: Option<Vec<(String, f64)>>,
 }
 
 /// The whole benchmark report.
@@ -249,23 +263,47 @@ fn time_suggestions(args: &EngineBenchArgs, data: &BenchData) -> EngineBenchRepo
             .expect("the bench's data fit");
         let chain = warm.chain_state().cloned();
         let mut times = Vec::with_capacity(args.repeats);
+        let mut stage_times: Vec<Vec<f64>> = vec![Vec::new(); stage::ALL.len()];
+        let stages = StageTimes::new();
         for r in 0..args.repeats {
             let mut s = settings.clone();
             s.seed = r as u64;
             let mut engine = Engine::restore(dims, s, chain.clone()).expect("valid settings");
-            let start = Instant::now();
             let context = AskContext::new(ASKED_PAST_DESIGN, &observations[..n], &[]);
-            let suggestion = engine.suggest(&context, 1).expect("a suggestion");
-            times.push(start.elapsed().as_secs_f64() * 1e3);
-            assert_eq!(suggestion.len(), 1);
+            let mut suggest = || {
+                let start = Instant::now();
+                let suggestion = engine.suggest(&context, 1).expect("a suggestion");
+                assert_eq!(suggestion.len(), 1);
+                start.elapsed().as_secs_f64() * 1e3
+            };
+            if args.stages {
+                times.push(stages.timing(suggest));
+                for (all, ms) in stage_times.iter_mut().zip(stages.take()) {
+                    all.extend(ms);
+                }
+            } else {
+                times.push(suggest());
+            }
         }
         times.sort_by(f64::total_cmp);
+        let stages_ms = args.stages.then(|| {
+            stage::ALL
+                .iter()
+                .zip(&mut stage_times)
+                .filter(|(_, ms)| !ms.is_empty())
+                .map(|(name, ms)| {
+                    ms.sort_by(f64::total_cmp);
+                    (name.to_string(), percentile(ms, 0.5))
+                })
+                .collect()
+        });
         results.push(SizeResult {
             observations: n,
             repeats: args.repeats,
             median_ms: percentile(&times, 0.5),
             p95_ms: percentile(&times, 0.95),
             min_ms: times[0],
+            stages_ms,
         });
     }
     EngineBenchReport {
@@ -284,6 +322,67 @@ fn time_suggestions(args: &EngineBenchArgs, data: &BenchData) -> EngineBenchRepo
         global_evaluations: 500 * dims,
         threads: rayon::current_num_threads(),
         results,
+    }
+}
+
+/// The time each stage of a suggestion took (see [`stage`]): a `tracing` layer that times
+/// the engine's stage spans, installed for one call on the calling thread (the spans are
+/// entered there; a stage's parallel work is inside its span).
+#[derive(Debug, Clone)]
+struct StageTimes {
+    /// Per stage of [`stage::ALL`], the time of each span since the last [`Self::take`].
+    spans: Arc<Mutex<Vec<Vec<f64>>>>,
+}
+
+/// When a span was entered (kept in its extensions).
+struct Entered(Instant);
+
+impl StageTimes {
+    fn new() -> Self {
+        Self {
+            spans: Arc::new(Mutex::new(Self::none())),
+        }
+    }
+
+    fn none() -> Vec<Vec<f64>> {
+        vec![Vec::new(); stage::ALL.len()]
+    }
+
+    /// Runs `f` with the stages timed.
+    fn timing<R>(&self, f: impl FnOnce() -> R) -> R {
+        let filter = Targets::new().with_target(ENGINE_TARGET, Level::DEBUG);
+        let subscriber = tracing_subscriber::registry().with(self.clone().with_filter(filter));
+        tracing::subscriber::with_default(subscriber, f)
+    }
+
+    /// Per stage of [`stage::ALL`], its spans' times (ms) since the last take.
+    fn take(&self) -> Vec<Vec<f64>> {
+        std::mem::replace(&mut *self.spans.lock().expect("not poisoned"), Self::none())
+    }
+}
+
+/// The module whose spans are the stages.
+const ENGINE_TARGET: &str = "ubo::study::engine";
+
+impl<S> Layer<S> for StageTimes
+where
+    S: Subscriber + for<'a> LookupSpan<'a>,
+{
+    fn on_enter(&self, id: &span::Id, ctx: Context<'_, S>) {
+        if let Some(span) = ctx.span(id) {
+            span.extensions_mut().insert(Entered(Instant::now()));
+        }
+    }
+
+    fn on_exit(&self, id: &span::Id, ctx: Context<'_, S>) {
+        let Some(span) = ctx.span(id) else { return };
+        let Some(Entered(start)) = span.extensions_mut().remove::<Entered>() else {
+            return;
+        };
+        if let Some(index) = stage::ALL.iter().position(|s| *s == span.name()) {
+            self.spans.lock().expect("not poisoned")[index]
+                .push(start.elapsed().as_secs_f64() * 1e3);
+        }
     }
 }
 
@@ -315,6 +414,19 @@ pub fn print(report: &EngineBenchReport) {
             r.observations, r.repeats, r.median_ms, r.p95_ms, r.min_ms
         );
     }
+    for r in &report.results {
+        if let Some(stages) = &r.stages_ms {
+            let each: Vec<String> = stages
+                .iter()
+                .map(|(name, ms)| format!("{name} {ms:.2}"))
+                .collect();
+            println!(
+                "stages at n = {}, median ms: {}",
+                r.observations,
+                each.join(", ")
+            );
+        }
+    }
 }
 
 #[cfg(test)]
@@ -334,6 +446,38 @@ mod tests {
             .expect_err("k beyond its bound")
             .to_string();
         assert!(error.contains("sigma_point_k"), "{error}");
+    }
+
+    /// `--stages` times each stage a suggestion ran, in order; with two repeats the p95 is
+    /// the slower repeat's total, which each stage's median stays below. Without it there are
+    /// no stage times.
+    #[test]
+    fn stages_are_timed_in_order_within_the_total() {
+        let options = ["--sizes", "12,16", "--repeats", "2", "--particles", "2"];
+        let args = EngineBenchArgs {
+            threads: Some(1),
+            ..parse(&[&options[..], &["--stages"]].concat())
+        };
+        let report = run(&args, &BenchData::synthetic(&args).expect("data")).expect("timed");
+        for size in &report.results {
+            let stages = size.stages_ms.as_ref().expect("stage times");
+            let names: Vec<&str> = stages.iter().map(|(name, _)| name.as_str()).collect();
+            // No trial pends, so no fantasies.
+            let expected: Vec<&str> = stage::ALL
+                .into_iter()
+                .filter(|s| *s != stage::FANTASIES)
+                .collect();
+            assert_eq!(names, expected);
+            for (name, ms) in stages {
+                assert!(*ms > 0.0 && *ms <= size.p95_ms, "{name}: {ms} of {size:?}");
+            }
+        }
+        let args = EngineBenchArgs {
+            threads: Some(1),
+            ..parse(&options)
+        };
+        let report = run(&args, &BenchData::synthetic(&args).expect("data")).expect("timed");
+        assert!(report.results.iter().all(|r| r.stages_ms.is_none()));
     }
 
     /// The benchmark's options as the command line gives them.

@@ -34,6 +34,45 @@ pub struct Observation {
     pub y: f64,
 }
 
+/// The stages of a suggestion, each timed by a `tracing` span of this name at debug level
+/// (target `ubo::study::engine`), entered on the calling thread, one after another: a
+/// subscriber can time them (`ubo bench engine --stages`); at the default log level they cost
+/// nothing.
+pub mod stage {
+    /// The hyperparameter update: the chains' sweeps (MCMC) or the posterior mode's search.
+    pub const HYPERPARAMETERS: &str = "hyperparameters";
+    /// One GP per particle conditioned on the data.
+    pub const MIXTURE: &str = "mixture";
+    /// The unscented outcome u(x) at every observation, for the unscented incumbent.
+    pub const INCUMBENTS: &str = "incumbents";
+    /// The pending points entered as fantasies (only for points asked while others pend).
+    pub const FANTASIES: &str = "fantasies";
+    /// The maximiser's global stage: the sigma lattice's and the Latin hypercube's values or
+    /// bounds.
+    pub const GLOBAL: &str = "global stage";
+    /// Exact values where the global stage's bounds could reach a start.
+    pub const SETTLE: &str = "settle";
+    /// The compass searches from the best starts.
+    pub const LOCAL: &str = "local stage";
+    /// Every stage, in the order a suggestion runs them.
+    pub const ALL: [&str; 7] = [
+        HYPERPARAMETERS,
+        MIXTURE,
+        INCUMBENTS,
+        FANTASIES,
+        GLOBAL,
+        SETTLE,
+        LOCAL,
+    ];
+}
+
+/// Enters the span of a suggestion's stage (see [`stage`]).
+macro_rules! stage_span {
+    ($name:expr) => {
+        tracing::debug_span!($name).entered()
+    };
+}
+
 /// Where a suggested point came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
@@ -419,6 +458,7 @@ impl Engine {
         let mixture = if chosen.is_empty() {
             &fitted.mixture
         } else {
+            let _stage = stage_span!(stage::FANTASIES);
             fantasised = fitted.with_fantasies(chosen)?;
             &fantasised
         };
@@ -457,6 +497,7 @@ impl Engine {
         // Global stage: for UEI, first the sigma-point lattice (shared EI evaluations, screened
         // by bounds), topped up with Latin hypercube points to the full budget; then the
         // incumbents.
+        let global = stage_span!(stage::GLOBAL);
         let budget = maximiser.global_per_dim * dims;
         let mut lattice = match strategy {
             Strategy::Ubo => {
@@ -481,6 +522,8 @@ impl Engine {
             .map(|inc| inc.x.clone())
             .collect();
         stage.extend(incumbents, &mut acquisition);
+        drop(global);
+        let settle = stage_span!(stage::SETTLE);
         // Only the lattice's nodes (UEI) or the Latin hypercube's points (EI) hold bounds.
         stage.settle(
             maximiser.local_starts,
@@ -496,6 +539,8 @@ impl Engine {
                 ),
             },
         );
+        drop(settle);
+        let _local = stage_span!(stage::LOCAL);
         Ok(
             match refine(&mut acquisition, &stage, dims, &maximiser, &excluded) {
                 Some((x, _)) => x,
@@ -533,7 +578,10 @@ impl Engine {
             noise_variance,
             prior: Prior::default(),
         };
-        let thetas = self.hyperparameters(&posterior, n)?;
+        let thetas = {
+            let _stage = stage_span!(stage::HYPERPARAMETERS);
+            self.hyperparameters(&posterior, n)?
+        };
         let conditioned = Conditioned {
             diffs: &diffs,
             x: x.as_ref(),
@@ -541,10 +589,16 @@ impl Engine {
             noise_variance,
             prior_mean,
         };
-        let mixture = conditioned.mixture(&thetas)?;
+        let mixture = {
+            let _stage = stage_span!(stage::MIXTURE);
+            conditioned.mixture(&thetas)?
+        };
 
         let observed_best = argmax(&raw);
-        let u = mixture.unscented_mean(x.as_ref(), &self.sigma);
+        let u = {
+            let _stage = stage_span!(stage::INCUMBENTS);
+            mixture.unscented_mean(x.as_ref(), &self.sigma)
+        };
         let unscented_best = argmax(&u);
         let incumbents = Incumbents {
             observed: Some(Incumbent {
