@@ -248,7 +248,7 @@ pub fn maximum_a_posteriori(
         max_rounds: 200,
         non_concave: NonConcaveModel::Shift,
     };
-    let refined = compass_search(&mut batch, vec![best], &lo, &hi, &compass);
+    let refined = compass_search(&mut batch, &|_| false, vec![best], &lo, &hi, &compass);
     if stop() {
         return Err(Interrupted);
     }
@@ -379,6 +379,7 @@ mod tests {
         };
         let fine = compass_search(
             &mut batch,
+            &|_| false,
             vec![(warm.clone(), warm_logp)],
             &lo,
             &hi,

@@ -130,22 +130,24 @@ fn newton_step(
 }
 
 /// Batched compass search with a Newton step, maximising. Every round evaluates, in one call of
-/// `f`, the stencil of every active start: its 2d axis neighbours x +- s e_k and, when they all
-/// lie inside the box, the d (d - 1) / 2 points x + s e_i + s e_j, which complete a quadratic
-/// model (see [`newton_step`]). Where the model is concave (or shifted, see
-/// [`NonConcaveModel`]), a second call evaluates its vertex (the model step, shortened to at
-/// most s on every axis). A start moves to the best of these points when it improves on f(x),
-/// otherwise it halves its step. It stops when its step falls below `min_step`; when, without
-/// a move to a neighbour, the model's vertex lies within s / 2 of x on every axis and
-/// the predicted gain is below [`CONVERGED_GAIN`] |f(x)|; or when it comes within `min_step`
-/// (per axis, relative to the box) of a point another start holds at least as well.
-/// Coordinates are clamped to `[lower, upper]`; a start whose stencil leaves the box is moved
-/// by compass steps alone. Returns each start's final point and value.
+/// `f`, the stencil of every active start: its 2d axis neighbours x +- s e_k and, when they all lie
+/// inside the box and none is `excluded`, the d (d - 1) / 2 points x + s e_i + s e_j, which
+/// complete a quadratic model (see [`newton_step`]); an excluded point is worth minus infinity to
+/// `f`, which leaves no model, so the pairs that would complete one are not asked for. Where the
+/// model is concave (or shifted, see [`NonConcaveModel`]), a second call evaluates its vertex (the
+/// model step, shortened to at most s on every axis). A start moves to the best of these points
+/// when it improves on f(x), otherwise it halves its step. It stops when its step falls below
+/// `min_step`; when, without a move to a neighbour, the model's vertex lies within s / 2 of x on
+/// every axis and the predicted gain is below [`CONVERGED_GAIN`] |f(x)|; or when it comes within
+/// `min_step` (per axis, relative to the box) of a point another start holds at least as well.
+/// Coordinates are clamped to `[lower, upper]`; a start whose stencil leaves the box is moved by
+/// compass steps alone. Returns each start's final point and value.
 ///
 /// `f` must give a point the same value in any batch: each point is evaluated once per search
 /// (see [`Memo`]).
 pub fn compass_search(
     f: &mut impl FnMut(&[Vec<f64>]) -> Vec<f64>,
+    excluded: &impl Fn(&[f64]) -> bool,
     starts: Vec<(Vec<f64>, f64)>,
     lower: &[f64],
     upper: &[f64],
@@ -198,7 +200,8 @@ pub fn compass_search(
             let axes: Vec<Vec<f64>> = (0..d)
                 .flat_map(|k| [1.0, -1.0].map(|sign| offset(&s.x, s.step, &[(k, sign)])))
                 .collect();
-            let modelled = axes.iter().all(|a| inside(a));
+            // Inside the box, clamping leaves the axis points as they are.
+            let modelled = axes.iter().all(|a| inside(a) && !excluded(a));
             stencil.extend(axes.into_iter().map(clamp));
             if modelled {
                 for a in 0..d {
@@ -576,7 +579,7 @@ pub fn refine(
         max_rounds: settings.max_rounds,
         non_concave: NonConcaveModel::Skip,
     };
-    let refined = compass_search(f, starts, &lower, &upper, &compass);
+    let refined = compass_search(f, excluded, starts, &lower, &upper, &compass);
     Some(
         refined
             .into_iter()
@@ -817,7 +820,7 @@ mod tests {
             max_rounds: 200,
             non_concave: NonConcaveModel::Skip,
         };
-        let found = compass_search(&mut f, starts, &[0.0; 2], &[1.0; 2], &settings);
+        let found = compass_search(&mut f, &|_| false, starts, &[0.0; 2], &[1.0; 2], &settings);
         for (x, v) in &found {
             assert!(1.0 - v < 1e-6, "value {v} at {x:?}");
             assert!(distance(x, &peak) < 1e-3, "{x:?}");
@@ -846,6 +849,7 @@ mod tests {
             };
             let found = compass_search(
                 &mut f,
+                &|_| false,
                 vec![(start.clone(), ridge(&start))],
                 &[0.0; 2],
                 &[1.0; 2],
@@ -883,9 +887,76 @@ mod tests {
             max_rounds: 60,
             non_concave: NonConcaveModel::Skip,
         };
-        let found = compass_search(&mut f, starts, &[0.0; 2], &[1.0; 2], &settings);
+        let found = compass_search(&mut f, &|_| false, starts, &[0.0; 2], &[1.0; 2], &settings);
         assert_eq!(repeats, 0, "points evaluated again");
         assert!(found[0].0[0] > 0.99, "{:?}", found[0]);
+    }
+
+    /// A search that climbs into an excluded disc (worth minus infinity) crawls along its
+    /// edge; told which points are excluded, it asks for no pair point of a stencil whose
+    /// axis points reach into the disc, and ends where it ended without being told.
+    #[test]
+    fn excluded_axis_points_spare_the_pairs_and_change_nothing() {
+        let centre = [0.62, 0.55];
+        let inside_disc = |x: &[f64]| distance(x, &centre) < 0.1;
+        let climb = |x: &[f64]| -(x[0] - centre[0]).powi(2) - 2.0 * (x[1] - centre[1]).powi(2);
+        let search = |told: bool| {
+            let mut evaluations = 0;
+            let mut f = |pts: &[Vec<f64>]| {
+                evaluations += pts.len();
+                pts.iter()
+                    .map(|p| {
+                        if inside_disc(p) {
+                            f64::NEG_INFINITY
+                        } else {
+                            climb(p)
+                        }
+                    })
+                    .collect::<Vec<f64>>()
+            };
+            let starts: Vec<(Vec<f64>, f64)> = [[0.2, 0.3], [0.9, 0.9]]
+                .into_iter()
+                .map(|x| (x.to_vec(), climb(&x)))
+                .collect();
+            let settings = CompassSettings {
+                initial_step: 0.05,
+                min_step: 1e-4,
+                max_rounds: 30,
+                non_concave: NonConcaveModel::Skip,
+            };
+            let found = if told {
+                compass_search(
+                    &mut f,
+                    &inside_disc,
+                    starts,
+                    &[0.0; 2],
+                    &[1.0; 2],
+                    &settings,
+                )
+            } else {
+                compass_search(&mut f, &|_| false, starts, &[0.0; 2], &[1.0; 2], &settings)
+            };
+            (found, evaluations)
+        };
+        let (told, told_evaluations) = search(true);
+        let (untold, untold_evaluations) = search(false);
+        let bits = |found: &[(Vec<f64>, f64)]| -> Vec<Vec<u64>> {
+            found
+                .iter()
+                .map(|(x, v)| x.iter().chain([v]).map(|c| c.to_bits()).collect())
+                .collect()
+        };
+        assert_eq!(bits(&told), bits(&untold));
+        for (x, _) in &told {
+            assert!(
+                !inside_disc(x) && distance(x, &centre) < 0.11,
+                "{x:?} at the edge"
+            );
+        }
+        assert!(
+            told_evaluations < untold_evaluations,
+            "{told_evaluations} against {untold_evaluations}"
+        );
     }
 
     #[test]
