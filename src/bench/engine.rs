@@ -350,7 +350,7 @@ impl StageTimes {
 
     /// Runs `f` with the stages timed.
     fn timing<R>(&self, f: impl FnOnce() -> R) -> R {
-        let filter = Targets::new().with_target(ENGINE_TARGET, Level::DEBUG);
+        let filter = Targets::new().with_target(stage::TARGET, Level::DEBUG);
         let subscriber = tracing_subscriber::registry().with(self.clone().with_filter(filter));
         tracing::subscriber::with_default(subscriber, f)
     }
@@ -360,9 +360,6 @@ impl StageTimes {
         std::mem::replace(&mut *self.spans.lock().expect("not poisoned"), Self::none())
     }
 }
-
-/// The module whose spans are the stages.
-const ENGINE_TARGET: &str = "ubo::study::engine";
 
 impl<S> Layer<S> for StageTimes
 where

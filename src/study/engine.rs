@@ -35,10 +35,11 @@ pub struct Observation {
 }
 
 /// The stages of a suggestion, each timed by a `tracing` span of this name at debug level
-/// (target `ubo::study::engine`), entered on the calling thread, one after another: a
-/// subscriber can time them (`ubo bench engine --stages`); at the default log level they cost
-/// nothing.
+/// (target [`stage::TARGET`]), entered on the calling thread, one after another: a subscriber
+/// can time them (`ubo bench engine --stages`); at the default log level they cost nothing.
 pub mod stage {
+    /// The spans' target (`RUST_LOG=ubo::engine=debug` shows them in the server's log).
+    pub const TARGET: &str = "ubo::engine";
     /// The hyperparameter update: the chains' sweeps (MCMC) or the posterior mode's search.
     pub const HYPERPARAMETERS: &str = "hyperparameters";
     /// One GP per particle conditioned on the data.
@@ -69,7 +70,7 @@ pub mod stage {
 /// Enters the span of a suggestion's stage (see [`stage`]).
 macro_rules! stage_span {
     ($name:expr) => {
-        tracing::debug_span!($name).entered()
+        tracing::debug_span!(target: stage::TARGET, $name).entered()
     };
 }
 
