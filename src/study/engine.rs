@@ -38,7 +38,8 @@ pub struct Observation {
 /// (target [`stage::TARGET`]), entered on the calling thread, one after another: a subscriber
 /// can time them (`ubo bench engine --stages`); at the default log level they cost nothing.
 pub mod stage {
-    /// The spans' target (`RUST_LOG=ubo::engine=debug` shows them in the server's log).
+    /// The spans' target: with `RUST_LOG=ubo::engine=debug` the server logs each stage's close
+    /// with its busy time.
     pub const TARGET: &str = "ubo::engine";
     /// The hyperparameter update: the chains' sweeps (MCMC) or the posterior mode's search.
     pub const HYPERPARAMETERS: &str = "hyperparameters";
