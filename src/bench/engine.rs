@@ -59,7 +59,8 @@ pub struct EngineBenchArgs {
     #[arg(long, requires = "db")]
     pub study: Option<Id>,
     /// The database holding `--study` (a SQLite file, e.g. an experiment's OUT/ubo.db, or a
-    /// postgres:// URL); it is opened, never written.
+    /// postgres:// URL), opened as the server opens it (its migrations applied); no study in
+    /// it is changed.
     #[arg(long, requires = "study")]
     pub db: Option<String>,
     /// Also time each stage of a suggestion (the hyperparameter update, the mixture, the
@@ -257,14 +258,13 @@ fn time_suggestions(args: &EngineBenchArgs, data: &BenchData) -> EngineBenchRepo
         Hyperparameters::Fixed { .. } => ("fixed", 1, 0),
     };
     let mut results = Vec::new();
+    let stages = StageTimes::new();
     for &n in &args.sizes {
         let mut warm = Engine::new(dims, settings.clone()).expect("valid settings");
         warm.incumbents(&observations[..n - 1])
             .expect("the bench's data fit");
         let chain = warm.chain_state().cloned();
         let mut times = Vec::with_capacity(args.repeats);
-        let mut stage_times: Vec<Vec<f64>> = vec![Vec::new(); stage::ALL.len()];
-        let stages = StageTimes::new();
         for r in 0..args.repeats {
             let mut s = settings.clone();
             s.seed = r as u64;
@@ -276,24 +276,21 @@ fn time_suggestions(args: &EngineBenchArgs, data: &BenchData) -> EngineBenchRepo
                 assert_eq!(suggestion.len(), 1);
                 start.elapsed().as_secs_f64() * 1e3
             };
-            if args.stages {
-                times.push(stages.timing(suggest));
-                for (all, ms) in stage_times.iter_mut().zip(stages.take()) {
-                    all.extend(ms);
-                }
+            times.push(if args.stages {
+                stages.timing(suggest)
             } else {
-                times.push(suggest());
-            }
+                suggest()
+            });
         }
         times.sort_by(f64::total_cmp);
         let stages_ms = args.stages.then(|| {
             stage::ALL
                 .iter()
-                .zip(&mut stage_times)
+                .zip(stages.take())
                 .filter(|(_, ms)| !ms.is_empty())
-                .map(|(name, ms)| {
+                .map(|(name, mut ms)| {
                     ms.sort_by(f64::total_cmp);
-                    (name.to_string(), percentile(ms, 0.5))
+                    (name.to_string(), percentile(&ms, 0.5))
                 })
                 .collect()
         });
