@@ -320,13 +320,14 @@ impl GaussianProcess {
             .map_or(Spread::None, |(_, spread)| *spread);
         let mut raw = vec![Lanes::ZERO; d];
         let mut block = vec![Lanes::ZERO; d];
-        let mut work = vec![Lanes::ZERO; self.alpha.len()];
+        let n = self.alpha.len();
+        // Per training point: k and then v for exact values, single-precision r^2 for bounds.
+        let (mut work, mut squares, weights) = match spread {
+            Spread::Bounds => (Vec::new(), vec![[0.0f32; LANES]; n], self.kernel_weights()),
+            _ => (vec![Lanes::ZERO; n], Vec::new(), Vec::new()),
+        };
         let isa = Isa::widest();
         let factors = self.kernel.scale_factors();
-        let weights = match spread {
-            Spread::Bounds => self.kernel_weights(),
-            _ => Vec::new(),
-        };
         for start in (0..m).step_by(LANES) {
             let len = LANES.min(m - start);
             // A short last block repeats its last point.
@@ -341,7 +342,7 @@ impl GaussianProcess {
                 }
             }
             let (mut mu, var) = if spread == Spread::Bounds {
-                bound_block_on(isa, self, &block, &weights)
+                bound_block_on(isa, self, &block, &weights, &mut squares)
             } else {
                 predict_block_on(isa, self, &block, &mut work, spread)
             };
@@ -469,40 +470,55 @@ fn squared_distances(x: &[f64], block: &[Lanes]) -> [f64; LANES] {
 
 /// Upper bounds of the means (without the prior mean) and of the variances at a block of
 /// points given by their scaled coordinates, as [`GaussianProcess::predict_upper_bounds`]
-/// states them; `weights` are s2 alpha_j. Per training point: r^2 in double precision
-/// ([`squared_distances`], as for exact values), the unit profile and its error bound in single precision, the
-/// mean's sum in double precision.
+/// states them; `weights` are s2 alpha_j and `squares` (one row per training point) takes the
+/// squared distances. Per training point: r^2 in double precision ([`squared_distances`], as
+/// for exact values), the unit profile and its error bound in single precision, the mean's
+/// sum in double precision.
+///
+/// In two passes: r^2 to every training point first, then the profiles and the sums. In one
+/// pass, each training point's chain from the coordinates through r^2, the square root and
+/// the exponential to the sums was longer than the out-of-order window could overlap with the
+/// next point's (llvm-mca, Zen 3): the two passes give the same bits a quarter faster on the
+/// AMD EPYC (1.3-1.5 against 1.8-1.9 ns per pair of points, one thread).
 #[inline(always)]
 fn bound_block(
     gp: &GaussianProcess,
     block: &[Lanes],
     weights: &[f64],
+    squares: &mut [[f32; LANES]],
 ) -> ([f64; LANES], [f64; LANES]) {
     let d = block.len();
     let s2 = gp.kernel.signal_variance;
+    for (row, x) in squares.iter_mut().zip(gp.x_scaled.chunks_exact(d)) {
+        for (s, v) in row.iter_mut().zip(&squared_distances(x, block)) {
+            *s = *v as f32;
+        }
+    }
     let mut mean = [0.0f64; LANES];
     let mut slack = [0.0f32; LANES];
     let mut nearest = [0.0f32; LANES];
-    for (x, &weight) in gp.x_scaled.chunks_exact(d).zip(weights) {
-        let r2 = squared_distances(x, block);
-        // Three loops, so that each vectorises at its own width: the single-precision one
-        // at twice the double-precision lanes.
-        let mut single = [0.0f32; LANES];
-        for (s, v) in single.iter_mut().zip(&r2) {
-            *s = *v as f32;
-        }
+    for (row, &weight) in squares.iter().zip(weights) {
+        // Separate loops, so that each vectorises at its own width: the single-precision
+        // ones at twice the double-precision lanes (one loop for all three sums was about
+        // 10 % slower).
         let mut profile = [0.0f32; LANES];
         let mut error = [0.0f32; LANES];
-        for ((p, e), r2) in profile.iter_mut().zip(&mut error).zip(&single) {
+        for ((p, e), r2) in profile.iter_mut().zip(&mut error).zip(row) {
             (*p, *e) = matern_profile_single(*r2);
         }
+        for (m, p) in mean.iter_mut().zip(&profile) {
+            *m = weight.mul_add(*p as f64, *m);
+        }
         let size = weight.abs() as f32;
-        for (c, (p, e)) in profile.iter().zip(&error).enumerate() {
-            mean[c] = weight.mul_add(*p as f64, mean[c]);
-            slack[c] = size.mul_add(*e, slack[c]);
+        for ((s, n), (p, e)) in slack
+            .iter_mut()
+            .zip(&mut nearest)
+            .zip(profile.iter().zip(&error))
+        {
+            *s = size.mul_add(*e, *s);
             // p - 2 e rounds to at most p - e, a lower bound of the unit kernel value.
             let low = 2.0f32.mul_add(-e, *p);
-            nearest[c] = if low > nearest[c] { low } else { nearest[c] };
+            *n = if low > *n { low } else { *n };
         }
     }
     let diagonal = gp.chol_rows[0] * gp.chol_rows[0];
@@ -522,6 +538,7 @@ multiversion! {
         gp: &GaussianProcess,
         block: &[Lanes],
         weights: &[f64],
+        squares: &mut [[f32; LANES]],
     ) -> ([f64; LANES], [f64; LANES]) => bound_block;
 }
 
@@ -676,10 +693,11 @@ mod tests {
             }
         }
         let weights = gp.kernel_weights();
-        let portable = bound_block(&gp, &block, &weights);
+        let mut squares = vec![[0.0f32; LANES]; 45];
+        let portable = bound_block(&gp, &block, &weights, &mut squares);
         for isa in Isa::available() {
             assert_eq!(
-                bound_block_on(isa, &gp, &block, &weights),
+                bound_block_on(isa, &gp, &block, &weights, &mut squares),
                 portable,
                 "{isa:?}, bounds"
             );
