@@ -1,5 +1,7 @@
 //! The `ubo` binary killed with SIGKILL in the middle of a study and started again on the same
 //! database: nothing told is lost, and the study continues exactly as if it had not stopped.
+//! And what else reads the database a server left: the migrations of an old schema, and
+//! `ubo bench engine --db`.
 
 #[macro_use]
 mod common;
@@ -285,4 +287,46 @@ async fn sigterm_shuts_the_server_down_cleanly() {
     let study: Study = again.get(&format!("/v1/studies/{}", created.id)).await;
     assert_eq!(study.name, "term");
     again.kill();
+}
+
+on_both_backends!(a_stored_study_is_benchmarked_from_the_database_a_server_left, #[tokio::test]);
+
+/// `ubo bench engine --db DB --study ID` times the study a server stored, on its own data and
+/// settings, on either backend; a size beyond its data is refused with the reason.
+async fn a_stored_study_is_benchmarked_from_the_database_a_server_left(backend: Backend) {
+    let dir = tempfile::tempdir().unwrap();
+    let db = backend.fresh_db(dir.path()).await;
+    let server = Binary::start(&db, &[]).await;
+    let study: Study = server.post("/v1/studies", study_body("stored")).await;
+    run(&server, study.id, 8).await;
+    server.kill();
+
+    let id = study.id.to_string();
+    let bench = |sizes: &str| {
+        let args = ["bench", "engine", "--db", &db, "--study", &id];
+        Command::new(env!("CARGO_BIN_EXE_ubo"))
+            .args(args)
+            .args(["--sizes", sizes, "--repeats", "2", "--threads", "1"])
+            .output()
+            .unwrap()
+    };
+    let timed = bench("6,8");
+    let stderr = String::from_utf8_lossy(&timed.stderr);
+    assert!(timed.status.success(), "{stderr}");
+    let stdout = String::from_utf8(timed.stdout).unwrap();
+    let report: Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    assert_eq!(report["data"], format!("study {id} of {db}"), "{stdout}");
+    assert_eq!((&report["dims"], &report["particles"]), (&json!(2), &json!(3)));
+    let sizes: Vec<&Value> = report["results"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| &r["observations"])
+        .collect();
+    assert_eq!(sizes, [&json!(6), &json!(8)]);
+
+    let beyond = bench("9");
+    assert!(!beyond.status.success());
+    let stderr = String::from_utf8_lossy(&beyond.stderr);
+    assert!(stderr.contains("fewer than 9"), "{stderr}");
 }

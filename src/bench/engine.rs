@@ -63,9 +63,9 @@ pub struct EngineBenchArgs {
     /// it is changed.
     #[arg(long, requires = "study")]
     pub db: Option<String>,
-    /// Also time each stage of a suggestion (the hyperparameter update, the mixture, the
-    /// incumbents, the maximiser's global stage, settle and local stage) and report their
-    /// medians.
+    /// Also time each stage of a suggestion (the hyperparameter update with the particles'
+    /// GPs, the incumbents, the maximiser's global stage, settle and local stage) and report
+    /// their medians.
     #[arg(long)]
     pub stages: bool,
     /// Also write the results as JSON to this file.

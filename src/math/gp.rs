@@ -88,9 +88,35 @@ pub struct NotPositiveDefinite;
 /// allocator's mmap threshold (n > 128), page faults: about 7 % of a MAP suggestion at n = 160.
 /// Each thread that fits keeps one, of its last n (8 MB at 1000 observations, the most a study
 /// holds): the rayon pool's threads for good, a blocking thread until it exits.
+///
+/// It remembers which factorisation it holds, so that fitting a GP where the same thread has
+/// just evaluated its likelihood (a chain's last state, see
+/// [`super::hyperparameters::advance_chains`]) factorises nothing again: the same inputs, the
+/// same bits.
 struct Workspace {
     gram: Mat<f64>,
     scratch: MemBuffer,
+    holds: Option<FactorKey>,
+}
+
+/// What a factorisation depends on: the point set and the bits of the kernel and the noise.
+#[derive(Debug, PartialEq)]
+struct FactorKey {
+    points: u64,
+    bits: Vec<u64>,
+}
+
+impl FactorKey {
+    fn new(diffs: &PairwiseDifferences, kernel: &Matern52, noise_variance: f64) -> Self {
+        let values = kernel
+            .length_scales
+            .iter()
+            .chain([&kernel.signal_variance, &noise_variance]);
+        Self {
+            points: diffs.id(),
+            bits: values.map(|v| v.to_bits()).collect(),
+        }
+    }
 }
 
 impl Workspace {
@@ -102,6 +128,7 @@ impl Workspace {
                 Par::Seq,
                 Default::default(),
             )),
+            holds: None,
         }
     }
 }
@@ -112,14 +139,20 @@ thread_local! {
 
 /// Factorises K = k(X, X) + noise_variance I in place in `work.gram` (its lower triangle
 /// becomes L), adding the smallest jitter of [`JITTERS`] that works; a failed attempt
-/// overwrites the matrix, so each retry builds it afresh. Single-threaded: callers parallelise
-/// across particles, and faer's threads would only add overhead at these sizes.
+/// overwrites the matrix, so each retry builds it afresh. Nothing to do when `work` already
+/// holds this factorisation. Single-threaded: callers parallelise across particles, and
+/// faer's threads would only add overhead at these sizes.
 fn factor(
     work: &mut Workspace,
     diffs: &PairwiseDifferences,
     kernel: &Matern52,
     noise_variance: f64,
 ) -> Result<(), NotPositiveDefinite> {
+    let key = FactorKey::new(diffs, kernel, noise_variance);
+    if work.holds.as_ref() == Some(&key) {
+        return Ok(());
+    }
+    work.holds = None;
     let n = diffs.len();
     let signal_variance = kernel.signal_variance;
     for jitter in JITTERS {
@@ -139,6 +172,7 @@ fn factor(
         // MIN_PIVOT * s2 it is rounding noise (a duplicate point without noise), not information.
         let well_conditioned = (0..n).all(|i| gram[(i, i)].powi(2) >= MIN_PIVOT * signal_variance);
         if done.is_ok() && well_conditioned {
+            work.holds = Some(key);
             return Ok(());
         }
     }
@@ -773,6 +807,53 @@ mod tests {
             gp.log_likelihood() != zero.log_likelihood(),
             "the residuals' likelihood"
         );
+    }
+
+    /// A fit on a thread whose last likelihood evaluation factorised the same Gram matrix (a
+    /// chain's last state) reuses that factorisation, with the bits of a fresh fit; a fit after
+    /// another kernel's or another point set's factorisation is not mistaken for it. The data
+    /// hold a duplicate point without noise, so the factorisation needs a jitter.
+    #[test]
+    fn a_fit_reusing_the_last_factorisation_has_the_bits_of_a_fresh_one() {
+        let x = Mat::from_fn(30, 2, |i, j| ((i % 29) * (3 + 4 * j) % 29) as f64 / 29.0);
+        let moved = Mat::from_fn(30, 2, |i, j| (x[(i, j)] + 0.01 * i as f64).fract());
+        let y: Vec<f64> = (0..30).map(|i| (i as f64 * 0.7).sin()).collect();
+        let kernel = Matern52 {
+            length_scales: vec![0.3, 0.2],
+            signal_variance: 1.2,
+        };
+        let other = Matern52 {
+            length_scales: vec![0.3, 0.21],
+            ..kernel.clone()
+        };
+        let diffs = PairwiseDifferences::new(x.as_ref());
+        let fit = || {
+            let gp = GaussianProcess::fit_with(
+                &diffs,
+                x.as_ref(),
+                &y,
+                kernel.clone(),
+                0.0,
+                PriorMean::ZERO,
+            )
+            .unwrap();
+            let numbers = gp.chol_rows.iter().chain(&gp.alpha);
+            let mut bits: Vec<u64> = numbers.map(|v| v.to_bits()).collect();
+            bits.push(gp.log_likelihood.to_bits());
+            bits
+        };
+        let likelihood = |diffs: &PairwiseDifferences, kernel: &Matern52| {
+            assert!(log_marginal_likelihood(diffs, &y, kernel, 0.0).is_finite());
+        };
+        likelihood(&diffs, &other);
+        let fresh = fit();
+        likelihood(&diffs, &kernel);
+        assert_eq!(fit(), fresh, "the factorisation reused");
+        likelihood(&diffs, &other);
+        assert_eq!(fit(), fresh, "after another kernel's");
+        likelihood(&PairwiseDifferences::new(moved.as_ref()), &kernel);
+        assert_eq!(fit(), fresh, "after another point set's");
+        assert!((0..2).all(|j| x[(0, j)] == x[(29, j)]), "a duplicate point");
     }
 
     #[test]

@@ -121,43 +121,50 @@ pub fn never() -> bool {
     false
 }
 
-/// Advances each chain by `sweeps` slice-sampling sweeps, in parallel. Chain `i` draws from its
-/// own random stream derived from `seed` and `i`, so the result does not depend on scheduling.
-/// `stop` is asked before every sweep; once it says so, the chains are left part-way and the
-/// result is [`Interrupted`].
-pub fn advance_chains(
+/// Advances each chain by `sweeps` slice-sampling sweeps, in parallel, and hands each chain's
+/// final state to `then` in the chain's own task, returning what it gave, chain by chain. Chain
+/// `i` draws from its own random stream derived from `seed` and `i`, so the result does not
+/// depend on scheduling. A GP fitted by `then` at the final state factorises nothing: a sweep's
+/// last likelihood evaluation is at its final state (unless a shrinkage collapsed), and it left
+/// that factorisation on the thread (see `gp::Workspace`). `stop` is asked before every sweep;
+/// once it says so, the chains are left part-way and the result is [`Interrupted`].
+pub fn advance_chains<T: Send>(
     posterior: &Posterior<'_>,
     chains: &mut [Vec<f64>],
     sweeps: usize,
     settings: SliceSettings,
     seed: u64,
     stop: &(dyn Fn() -> bool + Sync),
-) -> Result<(), Interrupted> {
-    let interrupted = std::sync::atomic::AtomicBool::new(false);
-    chains.par_iter_mut().enumerate().for_each(|(i, theta)| {
-        let mut rng = seeded_rng(&[seed, i as u64]);
-        let widths = vec![settings.width; theta.len()];
-        let log_density = |t: &[f64]| posterior.log_density(t);
-        let mut logp = log_density(theta);
-        for _ in 0..sweeps {
-            if stop() {
-                interrupted.store(true, std::sync::atomic::Ordering::Relaxed);
-                return;
+    then: impl Fn(&[f64]) -> T + Sync,
+) -> Result<Vec<T>, Interrupted> {
+    let finished: Vec<Option<T>> = chains
+        .par_iter_mut()
+        .enumerate()
+        .map(|(i, theta)| {
+            let mut rng = seeded_rng(&[seed, i as u64]);
+            let widths = vec![settings.width; theta.len()];
+            let log_density = |t: &[f64]| posterior.log_density(t);
+            let mut logp = log_density(theta);
+            for _ in 0..sweeps {
+                if stop() {
+                    return None;
+                }
+                logp = slice::sweep(
+                    theta,
+                    logp,
+                    &log_density,
+                    &widths,
+                    settings.max_steps,
+                    &mut rng,
+                );
             }
-            logp = slice::sweep(
-                theta,
-                logp,
-                &log_density,
-                &widths,
-                settings.max_steps,
-                &mut rng,
-            );
-        }
-    });
-    match interrupted.into_inner() {
-        true => Err(Interrupted),
-        false => Ok(()),
-    }
+            Some(then(theta))
+        })
+        .collect();
+    finished
+        .into_iter()
+        .collect::<Option<_>>()
+        .ok_or(Interrupted)
 }
 
 /// How a MAP search starts: slice-sampling sweeps that explore, then the first step of the
@@ -317,6 +324,7 @@ mod tests {
             SliceSettings::default(),
             6,
             &never,
+            |_| (),
         )
         .unwrap();
         let mut logps = Vec::new();
@@ -328,6 +336,7 @@ mod tests {
                 SliceSettings::default(),
                 60 + s,
                 &never,
+                |_| (),
             )
             .unwrap();
             logps.extend(chains.iter().map(|t| posterior.log_density(t)));
@@ -493,6 +502,7 @@ mod tests {
             SliceSettings::default(),
             1,
             &never,
+            |_| (),
         )
         .unwrap();
         for s in 0..300 {
@@ -503,6 +513,7 @@ mod tests {
                 SliceSettings::default(),
                 100 + s,
                 &never,
+                |_| (),
             )
             .unwrap();
             long.extend(chains.iter().cloned());
@@ -526,6 +537,7 @@ mod tests {
                 SliceSettings::default(),
                 n as u64,
                 &never,
+                |_| (),
             )
             .unwrap();
         }

@@ -3,6 +3,8 @@
 //! k(x, x') = s2 (1 + r + r^2 / 3) exp(-r),  r = sqrt(5) || (x - x') / l ||
 //! (Rasmussen & Williams eq. 4.17; the kernel of the paper, sec. 5).
 
+use std::sync::atomic::{AtomicU64, Ordering};
+
 use faer::{Mat, MatRef};
 
 use super::simd::{Isa, multiversion};
@@ -45,6 +47,9 @@ impl Matern52 {
 #[derive(Debug, Clone)]
 pub struct PairwiseDifferences {
     n: usize,
+    /// Unique to the point set it was made from (a clone keeps it: same points, same bits), so
+    /// that a factorisation of its Gram matrix can be recognised (see `gp::Workspace`).
+    id: u64,
     /// For dimension k, the strictly-lower triangle packed column by column:
     /// (x_i,k - x_j,k)^2 for j = 0, 1, ... and i = j + 1 .. n, so that each column of the
     /// Gram matrix's lower triangle is one contiguous run.
@@ -66,11 +71,18 @@ impl PairwiseDifferences {
                 v
             })
             .collect();
-        Self { n, per_dim }
+        static NEXT_ID: AtomicU64 = AtomicU64::new(0);
+        let id = NEXT_ID.fetch_add(1, Ordering::Relaxed);
+        Self { n, id, per_dim }
     }
 
     pub fn len(&self) -> usize {
         self.n
+    }
+
+    /// The point set's identity: two sets of differences with the same id hold the same bits.
+    pub fn id(&self) -> u64 {
+        self.id
     }
 
     pub fn is_empty(&self) -> bool {

@@ -41,10 +41,10 @@ pub mod stage {
     /// The spans' target: with `RUST_LOG=ubo::engine=debug` the server logs each stage's close
     /// with its busy time.
     pub const TARGET: &str = "ubo::engine";
-    /// The hyperparameter update: the chains' sweeps (MCMC) or the posterior mode's search.
+    /// The hyperparameter update (the chains' sweeps, MCMC, or the posterior mode's search)
+    /// and one GP per particle conditioned on the data: an advanced chain's GP is fitted where
+    /// the chain ends, from the factorisation its last sweep left.
     pub const HYPERPARAMETERS: &str = "hyperparameters";
-    /// One GP per particle conditioned on the data.
-    pub const MIXTURE: &str = "mixture";
     /// The unscented outcome u(x) at every observation, for the unscented incumbent.
     pub const INCUMBENTS: &str = "incumbents";
     /// The pending points entered as fantasies (only for points asked while others pend).
@@ -57,9 +57,8 @@ pub mod stage {
     /// The compass searches from the best starts.
     pub const LOCAL: &str = "local stage";
     /// Every stage, in the order a suggestion runs them.
-    pub const ALL: [&str; 7] = [
+    pub const ALL: [&str; 6] = [
         HYPERPARAMETERS,
-        MIXTURE,
         INCUMBENTS,
         FANTASIES,
         GLOBAL,
@@ -580,10 +579,6 @@ impl Engine {
             noise_variance,
             prior: Prior::default(),
         };
-        let thetas = {
-            let _stage = stage_span!(stage::HYPERPARAMETERS);
-            self.hyperparameters(&posterior, n)?
-        };
         let conditioned = Conditioned {
             diffs: &diffs,
             x: x.as_ref(),
@@ -591,9 +586,9 @@ impl Engine {
             noise_variance,
             prior_mean,
         };
-        let mixture = {
-            let _stage = stage_span!(stage::MIXTURE);
-            conditioned.mixture(&thetas)?
+        let (thetas, mixture) = {
+            let _stage = stage_span!(stage::HYPERPARAMETERS);
+            self.hyperparameters(&posterior, &conditioned)?
         };
 
         let observed_best = argmax(&raw);
@@ -632,27 +627,33 @@ impl Engine {
         })
     }
 
-    /// The hyperparameter particles for `n` observations, advancing the saved chain when the data
-    /// grew since it was last advanced.
+    /// The hyperparameter particles for the data of `posterior`, advancing the saved chain
+    /// when the data grew since it was last advanced, and the mixture of their GPs. An advanced
+    /// chain's GP is fitted in the chain's own task, where its last factorisation is at hand
+    /// (see [`advance_chains`]); the others, in parallel afterwards.
     fn hyperparameters(
         &mut self,
         posterior: &Posterior<'_>,
-        n: usize,
-    ) -> Result<Vec<Vec<f64>>, EngineError> {
+        conditioned: &Conditioned<'_>,
+    ) -> Result<(Vec<Vec<f64>>, Mixture), EngineError> {
+        let n = conditioned.y.len();
         let stop = self.stop.clone();
         let seed = mix_seed(&[self.settings.seed, STREAM_CHAIN, n as u64]);
         let start = posterior.prior.centre(self.dims);
         let usable = |c: &ChainState, m: usize| {
             c.particles.len() == m && c.particles.iter().all(|t| t.len() == self.dims + 1)
         };
-        let thetas = match &self.settings.hyperparameters {
+        // Some for chains advanced here, whose GPs come fitted.
+        let (thetas, fitted) = match &self.settings.hyperparameters {
             Hyperparameters::Fixed {
                 length_scales,
                 signal_variance,
             } => {
                 let mut t: Vec<f64> = length_scales.iter().map(|l| l.ln()).collect();
                 t.push(signal_variance.ln());
-                return Ok(vec![t]);
+                let thetas = vec![t];
+                let mixture = conditioned.mixture_of(&thetas)?;
+                return Ok((thetas, mixture));
             }
             Hyperparameters::Mcmc {
                 particles,
@@ -666,20 +667,23 @@ impl Engine {
                     Some(c) if usable(c, *particles) => (c.particles.clone(), *sweeps),
                     _ => (vec![start; *particles], *burn_in),
                 };
-                if sweeps > 0 {
-                    advance_chains(
-                        posterior,
-                        &mut chains,
-                        sweeps,
-                        SliceSettings::default(),
-                        seed,
-                        &*stop,
-                    )?;
-                }
-                chains
+                let fitted = (sweeps > 0)
+                    .then(|| {
+                        advance_chains(
+                            posterior,
+                            &mut chains,
+                            sweeps,
+                            SliceSettings::default(),
+                            seed,
+                            &*stop,
+                            |theta| conditioned.fit(theta),
+                        )
+                    })
+                    .transpose()?;
+                (chains, fitted)
             }
             Hyperparameters::Map => match &self.chain {
-                Some(c) if usable(c, 1) && c.observations == n => c.particles.clone(),
+                Some(c) if usable(c, 1) && c.observations == n => (c.particles.clone(), None),
                 other => {
                     let (from, search) = other
                         .as_ref()
@@ -687,9 +691,8 @@ impl Engine {
                         .map_or((start, MapSearch::COLD), |c| {
                             (c.particles[0].clone(), MapSearch::WARM)
                         });
-                    vec![maximum_a_posteriori(
-                        posterior, &from, search, seed, &*stop,
-                    )?]
+                    let theta = maximum_a_posteriori(posterior, &from, search, seed, &*stop)?;
+                    (vec![theta], None)
                 }
             },
         };
@@ -697,7 +700,11 @@ impl Engine {
             observations: n,
             particles: thetas.clone(),
         });
-        Ok(thetas)
+        let mixture = match fitted {
+            Some(particles) => Conditioned::mixture(particles)?,
+            None => conditioned.mixture_of(&thetas)?,
+        };
+        Ok((thetas, mixture))
     }
 }
 
@@ -719,7 +726,7 @@ impl Fitted {
             noise_variance: self.noise_variance,
             prior_mean: self.prior_mean,
         };
-        conditioned.mixture(&self.thetas)
+        conditioned.mixture_of(&self.thetas)
     }
 }
 
@@ -734,25 +741,28 @@ struct Conditioned<'a> {
 }
 
 impl Conditioned<'_> {
-    /// The mixture of one GP per hyperparameter sample in `thetas`, fitted in parallel; a
-    /// sample whose Gram matrix cannot be factorised is left out.
-    fn mixture(&self, thetas: &[Vec<f64>]) -> Result<Mixture, EngineError> {
-        let particles: Vec<GaussianProcess> = thetas
-            .par_iter()
-            .filter_map(|t| {
-                let (kernel, noise) = (kernel_of(t), self.noise_variance);
-                GaussianProcess::fit_with(
-                    self.diffs,
-                    self.x,
-                    self.y,
-                    kernel,
-                    noise,
-                    self.prior_mean,
-                )
-                .ok()
-            })
-            .collect();
-        Mixture::new(particles).ok_or(EngineError::NoParticle)
+    /// The GP of the hyperparameter sample `theta`; none where its Gram matrix cannot be
+    /// factorised.
+    fn fit(&self, theta: &[f64]) -> Option<GaussianProcess> {
+        GaussianProcess::fit_with(
+            self.diffs,
+            self.x,
+            self.y,
+            kernel_of(theta),
+            self.noise_variance,
+            self.prior_mean,
+        )
+        .ok()
+    }
+
+    /// The mixture of the GPs `fit` gave, one per sample; a sample without one is left out.
+    fn mixture(particles: Vec<Option<GaussianProcess>>) -> Result<Mixture, EngineError> {
+        Mixture::new(particles.into_iter().flatten().collect()).ok_or(EngineError::NoParticle)
+    }
+
+    /// The mixture of one GP per hyperparameter sample in `thetas`, fitted in parallel.
+    fn mixture_of(&self, thetas: &[Vec<f64>]) -> Result<Mixture, EngineError> {
+        Self::mixture(thetas.par_iter().map(|t| self.fit(t)).collect())
     }
 }
 
