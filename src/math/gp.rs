@@ -816,6 +816,7 @@ mod tests {
     #[test]
     fn a_fit_reusing_the_last_factorisation_has_the_bits_of_a_fresh_one() {
         let x = Mat::from_fn(30, 2, |i, j| ((i % 29) * (3 + 4 * j) % 29) as f64 / 29.0);
+        assert!((0..2).all(|j| x[(0, j)] == x[(29, j)]), "a duplicate point");
         let moved = Mat::from_fn(30, 2, |i, j| (x[(i, j)] + 0.01 * i as f64).fract());
         let y: Vec<f64> = (0..30).map(|i| (i as f64 * 0.7).sin()).collect();
         let kernel = Matern52 {
@@ -853,7 +854,6 @@ mod tests {
         assert_eq!(fit(), fresh, "after another kernel's");
         likelihood(&PairwiseDifferences::new(moved.as_ref()), &kernel);
         assert_eq!(fit(), fresh, "after another point set's");
-        assert!((0..2).all(|j| x[(0, j)] == x[(29, j)]), "a duplicate point");
     }
 
     #[test]
