@@ -316,7 +316,10 @@ async fn a_stored_study_is_benchmarked_from_the_database_a_server_left(backend: 
     let stdout = String::from_utf8(timed.stdout).unwrap();
     let report: Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
     assert_eq!(report["data"], format!("study {id} of {db}"), "{stdout}");
-    assert_eq!((&report["dims"], &report["particles"]), (&json!(2), &json!(3)));
+    assert_eq!(
+        (&report["dims"], &report["particles"]),
+        (&json!(2), &json!(3))
+    );
     let sizes: Vec<&Value> = report["results"]
         .as_array()
         .unwrap()
