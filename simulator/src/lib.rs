@@ -35,4 +35,4 @@ pub mod trial;
 
 pub use objects::{Bounds, GraspObject, ObjectKind};
 pub use quality::{ConeModel, GraspQuality, QualityParams};
-pub use trial::{Measure, Offset, SimConfig, Simulator, TrialOutcome};
+pub use trial::{Measure, Observation, Offset, SimConfig, Simulator, TrialOutcome};

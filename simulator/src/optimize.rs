@@ -282,7 +282,7 @@ pub struct Summary {
 
 /// The true quality of a trial for the Monte Carlo estimate: 0 for a collision.
 pub fn true_quality(sim: &Simulator, unit: &[f64], seed: u64) -> f64 {
-    let o = sim.trial_unit(unit, seed);
+    let o = sim.observe_unit(unit, seed);
     if o.collision { 0.0 } else { o.quality }
 }
 
@@ -312,7 +312,7 @@ pub fn monte_carlo_samples(sim: &Simulator, x: &[f64], seed: u64, samples: usize
     let outcomes: Vec<(f64, bool)> = points
         .par_iter()
         .map(|(p, s)| {
-            let o = sim.trial_unit(p, *s);
+            let o = sim.observe_unit(p, *s);
             (if o.collision { 0.0 } else { o.quality }, o.collision)
         })
         .collect();
@@ -469,16 +469,26 @@ pub fn run(args: &Args) -> Result<Summary> {
 
 /// As [`run`], advancing `bar` by one per tell (its length is set when it is 0).
 pub fn run_with_progress(args: &Args, bar: &ProgressBar) -> Result<Summary> {
+    run_on(args, None, bar)
+}
+
+/// As [`run_with_progress`], a new study simulated by `shared` when given: the simulator of
+/// `args.object` and `args.measure`, one that several runs share (with its bounds, its 2-D
+/// plane and its memo, [`Simulator::with_memo`]). A joined study (`args.study`) is simulated
+/// as its metadata says.
+pub fn run_on(args: &Args, shared: Option<&Simulator>, bar: &ProgressBar) -> Result<Summary> {
     let client = Client::new(&args.server)?;
-    let (study, sim) = match args.study {
-        Some(id) => {
+    let own;
+    let (study, sim) = match (args.study, shared) {
+        (Some(id), _) => {
             let study = client.block(client.api().study(id))?;
-            let sim = study_simulator(&study, args)?;
-            (study, sim)
+            own = study_simulator(&study, args)?;
+            (study, &own)
         }
-        None => {
-            let sim = simulator(args.object, args.measure);
-            (create_study(&client, args, &sim)?, sim)
+        (None, Some(sim)) => (create_study(&client, args, sim)?, sim),
+        (None, None) => {
+            own = simulator(args.object, args.measure);
+            (create_study(&client, args, &own)?, &own)
         }
     };
     let sid = study.id;
@@ -520,7 +530,7 @@ pub fn run_with_progress(args: &Args, bar: &ProgressBar) -> Result<Summary> {
         };
         let offset = sim.offset_from_unit(&trial.unit);
         let o = client.heartbeating(sid, trial.id, heartbeat_every, || {
-            sim.trial(offset, mix(seed ^ TAG_TRIAL, trial.id as u64))
+            sim.observe(offset, mix(seed ^ TAG_TRIAL, trial.id as u64))
         });
         let (outcome, kind) = if o.collision {
             (
@@ -542,7 +552,7 @@ pub fn run_with_progress(args: &Args, bar: &ProgressBar) -> Result<Summary> {
         let mc = now.as_ref().map(|i| {
             *estimates
                 .entry(i.trial_id)
-                .or_insert_with(|| monte_carlo(&sim, &i.unit, mc_seed(seed, &i.unit)))
+                .or_insert_with(|| monte_carlo(sim, &i.unit, mc_seed(seed, &i.unit)))
         });
         incumbent = now;
         rows.push(Row {

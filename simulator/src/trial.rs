@@ -161,6 +161,34 @@ pub struct TrialOutcome {
     pub lift: Option<LiftReport>,
 }
 
+/// What the optimisation client tells the server of a trial, and all the Monte Carlo estimate
+/// reads of it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Observation {
+    /// The hand intersected the object at placement.
+    pub collision: bool,
+    /// Colliding parts, the paper's `n_j`.
+    pub n_j: usize,
+    /// The trial's quality (0 for a collision).
+    pub quality: f64,
+}
+
+impl Observation {
+    fn of(outcome: &TrialOutcome) -> Self {
+        Self {
+            collision: outcome.collision,
+            n_j: outcome.n_j,
+            quality: outcome.quality,
+        }
+    }
+}
+
+/// A memo of observations by offset (and seed, when the simulation is noisy): a trial is a
+/// pure function of them (module doc), so an observation found here has the bits a new
+/// simulation would give. One entry per distinct point simulated, never evicted: for a
+/// process with a bounded plan, such as an experiment.
+type ObservationMemo = Mutex<HashMap<[u64; 4], Observation>>;
+
 type OwsKey = (ObjectKind, u64, usize, crate::quality::ConeModel);
 
 type OwsCache = Mutex<HashMap<OwsKey, Arc<Result<ObjectWrenchSpace, String>>>>;
@@ -180,6 +208,7 @@ pub struct Simulator {
     pub config: SimConfig,
     bounds: OnceLock<Bounds>,
     z2d: OnceLock<f64>,
+    memo: Option<ObservationMemo>,
 }
 
 impl Simulator {
@@ -213,7 +242,18 @@ impl Simulator {
             config,
             bounds: OnceLock::new(),
             z2d: OnceLock::new(),
+            memo: None,
         }
+    }
+
+    /// This simulator remembering every [`Simulator::observe`] result, so that a point
+    /// simulated again costs a look-up. An experiment's paired runs share one per object:
+    /// run `r` of each 3-D configuration starts from the same Latin hypercube, their
+    /// incumbents often coincide, and with them their Monte Carlo samples, which are seeded
+    /// by the point.
+    pub fn with_memo(mut self) -> Self {
+        self.memo = Some(Mutex::default());
+        self
     }
 
     /// The object's wrench space (computed once per object and measure, process-wide).
@@ -336,6 +376,28 @@ impl Simulator {
         out
     }
 
+    /// What a trial at `off` tells the optimiser: [`Simulator::trial`]'s collision, part
+    /// count and quality, from the memo when this simulator has one
+    /// ([`Simulator::with_memo`]) and has simulated the point before.
+    pub fn observe(&self, off: Offset, seed: u64) -> Observation {
+        let Some(memo) = &self.memo else {
+            return Observation::of(&self.trial(off, seed));
+        };
+        let noise_seed = if self.config.noise > 0.0 { seed } else { 0 };
+        let key = [
+            off.dx.to_bits(),
+            off.dy.to_bits(),
+            off.dz.to_bits(),
+            noise_seed,
+        ];
+        if let Some(o) = memo.lock().expect("observation memo").get(&key) {
+            return *o;
+        }
+        let o = Observation::of(&self.trial(off, seed));
+        memo.lock().expect("observation memo").insert(key, o);
+        o
+    }
+
     /// Search bounds (module doc of [`crate::objects::Bounds`]): `x` and `y` from the
     /// object's dimensions, `z` from the facet (0) to the farthest retreat, found by a 1 mm
     /// scan at `dx = dy = 0`, at which the closed hand still touches the object.
@@ -388,10 +450,10 @@ impl Simulator {
         })
     }
 
-    /// One trial at a point of the unit cube (see [`Simulator::offset_from_unit`]): the
-    /// call the optimisation client makes for each suggested point.
-    pub fn trial_unit(&self, u: &[f64], seed: u64) -> TrialOutcome {
-        self.trial(self.offset_from_unit(u), seed)
+    /// [`Simulator::observe`] at a point of the unit cube (see
+    /// [`Simulator::offset_from_unit`]): what the Monte Carlo estimate samples.
+    pub fn observe_unit(&self, u: &[f64], seed: u64) -> Observation {
+        self.observe(self.offset_from_unit(u), seed)
     }
 
     /// The inverse of [`Simulator::offset_from_unit`]: an offset as a point of the unit cube

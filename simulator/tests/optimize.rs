@@ -216,6 +216,21 @@ fn two_processes_share_one_study() {
     server.stop().unwrap();
 }
 
+/// The CSV's rows with every column but the trial ids (the trial's and the incumbent's), which
+/// depend on the other studies on the server.
+fn without_trial_ids(path: &std::path::Path) -> Vec<Vec<String>> {
+    csv_rows(path)
+        .into_iter()
+        .map(|r| {
+            r.into_iter()
+                .enumerate()
+                .filter(|(k, _)| *k != column("trial_id") && *k != column("incumbent_trial_id"))
+                .map(|(_, v)| v)
+                .collect()
+        })
+        .collect()
+}
+
 /// The same run gives the same CSV (trial ids aside) on a server whose trial ids are shifted by
 /// another study: Monte Carlo estimates do not depend on how runs share a server.
 #[test]
@@ -240,19 +255,7 @@ fn a_run_does_not_depend_on_other_studies_on_the_server() {
     let (shared, _db2) = server();
     run(shared.base(), &dir.path().join("other.csv")); // takes trial ids 1-12
     run(shared.base(), &dir.path().join("shifted.csv"));
-    // every column but the trial ids (trial and incumbent)
-    let strip = |name: &str| -> Vec<Vec<String>> {
-        csv_rows(&dir.path().join(name))
-            .into_iter()
-            .map(|r| {
-                r.into_iter()
-                    .enumerate()
-                    .filter(|(k, _)| *k != column("trial_id") && *k != column("incumbent_trial_id"))
-                    .map(|(_, v)| v)
-                    .collect()
-            })
-            .collect()
-    };
+    let strip = |name: &str| without_trial_ids(&dir.path().join(name));
     let (a, b) = (strip("alone.csv"), strip("shifted.csv"));
     let mc = CSV_HEADER
         .split(',')
@@ -264,6 +267,56 @@ fn a_run_does_not_depend_on_other_studies_on_the_server() {
         "some MC estimates: {a:?}"
     );
     assert_eq!(a, b);
+    alone.stop().unwrap();
+    shared.stop().unwrap();
+}
+
+/// Runs that share one memoised simulator (as an experiment's runs of one object do) write the
+/// CSVs of runs that simulate everything themselves: run 2 of the shared pair starts from the
+/// Latin hypercube run 1 already simulated, so its initial design comes from the memo.
+#[test]
+fn runs_sharing_a_memoised_simulator_write_what_runs_alone_write() {
+    let args = |base: &str, strategy, out: std::path::PathBuf| Args {
+        object: ObjectKind::Glass,
+        strategy,
+        dims: 3,
+        init: 6,
+        iterations: 6,
+        seed: 4,
+        hyperparameters: HyperArg::Map,
+        out: Some(out),
+        quiet: true,
+        ..Args::new(base)
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let path = |name: &str| dir.path().join(name);
+    let (alone, _db1) = server();
+    for (strategy, name) in [
+        (Strategy::Ubo, "ubo-alone.csv"),
+        (Strategy::Bo, "bo-alone.csv"),
+    ] {
+        optimize::run(&args(alone.base(), strategy, path(name))).expect("a run alone");
+    }
+    let (shared, _db2) = server();
+    let sim = optimize::simulator(ObjectKind::Glass, grasp_sim::Measure::Volume).with_memo();
+    let bar = indicatif::ProgressBar::hidden();
+    for (strategy, name) in [
+        (Strategy::Bo, "bo-shared.csv"),
+        (Strategy::Ubo, "ubo-shared.csv"),
+    ] {
+        optimize::run_on(&args(shared.base(), strategy, path(name)), Some(&sim), &bar)
+            .expect("a run on the shared simulator");
+    }
+    let strip = |name: &str| without_trial_ids(&path(name));
+    let design = |name: &str| -> Vec<[String; 4]> {
+        csv_rows(&path(name))[..6]
+            .iter()
+            .map(|r| ["dx", "dy", "dz", "outcome"].map(|h| r[column(h)].clone()))
+            .collect()
+    };
+    assert_eq!(design("bo-alone.csv"), design("ubo-alone.csv"));
+    assert_eq!(strip("bo-shared.csv"), strip("bo-alone.csv"));
+    assert_eq!(strip("ubo-shared.csv"), strip("ubo-alone.csv"));
     alone.stop().unwrap();
     shared.stop().unwrap();
 }

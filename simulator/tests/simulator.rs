@@ -263,6 +263,32 @@ fn repeated_trials_are_bit_identical() {
 }
 
 #[test]
+fn a_memoised_simulator_observes_what_a_fresh_one_simulates() {
+    let grasp = Offset::new(3.5, -12.0, 12.0);
+    let collision = Offset::new(0.0, 0.0, -25.0);
+    let fresh = Simulator::new(ObjectKind::Bottle);
+    let memo = Simulator::new(ObjectKind::Bottle).with_memo();
+    for off in [grasp, collision, grasp, collision] {
+        let (a, b) = (fresh.observe(off, 1), memo.observe(off, 2));
+        assert_eq!(a, b, "{off:?}");
+        assert_eq!(a.quality.to_bits(), b.quality.to_bits());
+    }
+    assert!(memo.observe(collision, 0).collision && memo.observe(collision, 0).n_j > 0);
+    assert!(memo.observe(grasp, 0).quality > 0.0);
+    // with simulation noise the seed is part of the point: two seeds, two values
+    let noisy = SimConfig {
+        noise: 1e-4,
+        ..SimConfig::default()
+    };
+    let memo = Simulator::with_config(ObjectKind::Bottle, noisy.clone()).with_memo();
+    let fresh = Simulator::with_config(ObjectKind::Bottle, noisy);
+    let (x, w) = (memo.observe(grasp, 42), memo.observe(grasp, 43));
+    assert_ne!(x.quality.to_bits(), w.quality.to_bits());
+    assert_eq!(memo.observe(grasp, 42), x);
+    assert_eq!(fresh.observe(grasp, 43), w);
+}
+
+#[test]
 fn wrench_point_reduction_leaves_the_measure_unchanged() {
     let sim = Simulator::new(ObjectKind::Glass);
     let o = sim.trial(Offset::new(0.0, 0.0, 10.0), 0);
@@ -371,5 +397,5 @@ fn unit_cube_maps_onto_the_bounds() {
     assert_eq!((hi.dx, hi.dy, hi.dz), (b.x[1], b.y[1], b.z[1]));
     let flat = sim.offset_from_unit(&[0.5, 0.5]);
     assert_eq!(flat.dz, sim.z_2d());
-    assert_eq!(sim.trial_unit(&[0.5, 0.5], 3), sim.trial(flat, 3));
+    assert_eq!(sim.observe_unit(&[0.5, 0.5], 3), sim.observe(flat, 3));
 }

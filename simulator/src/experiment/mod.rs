@@ -6,7 +6,9 @@
 //! Runs are independent studies. They go in parallel (`--jobs`), can be split across processes
 //! or machines (`--shard i/N`, all writing to one directory or copied together afterwards),
 //! and a run whose CSV is already complete is not run again, so an interrupted experiment
-//! resumes where it stopped.
+//! resumes where it stopped. The runs of one object share one simulator: its search bounds and
+//! its 2-D plane (a scan of 625-1,000 trials) are found once, not once per run, and its memo
+//! answers a point the paired runs simulate again, the same bits (`Simulator::with_memo`).
 
 pub mod plot;
 pub mod report;
@@ -22,7 +24,7 @@ use indicatif::ProgressBar;
 
 use crate::optimize::{self, HyperArg, OnOff};
 use crate::server::Server;
-use crate::{Measure, ObjectKind};
+use crate::{Measure, ObjectKind, Simulator};
 use ubo_client::wire::Strategy;
 
 /// One of the paper's compared set-ups.
@@ -322,6 +324,21 @@ pub fn run(args: &Args) -> Result<Outcome> {
         // engine time (the server's engine already uses every core).
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()) + 1)
         .clamp(1, todo.len().max(1));
+    // One simulator per object for all its runs: its bounds and its 2-D plane are found once,
+    // and its memo simulates once what the paired runs share (`Simulator::with_memo`).
+    let mut simulators: Vec<(ObjectKind, Simulator)> = Vec::new();
+    for spec in &todo {
+        if !simulators.iter().any(|(o, _)| *o == spec.object) {
+            let sim = optimize::simulator(spec.object, args.measure).with_memo();
+            simulators.push((spec.object, sim));
+        }
+    }
+    let simulator = |object| {
+        simulators
+            .iter()
+            .find_map(|(o, sim)| (*o == object).then_some(sim))
+            .expect("a simulator for every object of the plan")
+    };
     let next = AtomicUsize::new(0);
     let finished = AtomicUsize::new(0);
     let failures: Mutex<Vec<String>> = Mutex::new(Vec::new());
@@ -329,7 +346,8 @@ pub fn run(args: &Args) -> Result<Outcome> {
         for _ in 0..jobs {
             scope.spawn(|| {
                 while let Some(spec) = todo.get(next.fetch_add(1, Ordering::Relaxed)) {
-                    match run_one(args, spec, &server, &dir, &bar) {
+                    let sim = simulator(spec.object);
+                    match run_one(args, spec, sim, &server, &dir, &bar) {
                         Ok(()) => {
                             let n = finished.fetch_add(1, Ordering::Relaxed) + 1;
                             bar.set_message(format!("{n}/{} runs", todo.len()));
@@ -415,8 +433,15 @@ fn robust_maxima(args: &Args) -> Result<Vec<robust::RobustMaximum>> {
     Ok(out)
 }
 
-/// One run: a `grasp-sim optimize` against `server`, its CSV in `dir`.
-fn run_one(args: &Args, spec: &RunSpec, server: &str, dir: &Path, bar: &ProgressBar) -> Result<()> {
+/// One run: a `grasp-sim optimize` against `server` simulated by `sim`, its CSV in `dir`.
+fn run_one(
+    args: &Args,
+    spec: &RunSpec,
+    sim: &Simulator,
+    server: &str,
+    dir: &Path,
+    bar: &ProgressBar,
+) -> Result<()> {
     let c = spec.configuration;
     let run = optimize::Args {
         object: spec.object,
@@ -433,5 +458,5 @@ fn run_one(args: &Args, spec: &RunSpec, server: &str, dir: &Path, bar: &Progress
         quiet: true,
         ..optimize::Args::new(server)
     };
-    optimize::run_with_progress(&run, bar).map(|_| ())
+    optimize::run_on(&run, Some(sim), bar).map(|_| ())
 }
