@@ -33,7 +33,7 @@ use ubo_client::wire::{
 
 use crate::client::Client;
 use crate::rng::{SplitMix64, mix};
-use crate::{Measure, ObjectKind, Offset, SimConfig, Simulator};
+use crate::{Measure, ObjectKind, Observation, Offset, SimConfig, Simulator};
 
 /// Monte Carlo samples of the true quality per incumbent.
 pub const MC_SAMPLES: usize = 10;
@@ -282,7 +282,11 @@ pub struct Summary {
 
 /// The true quality of a trial for the Monte Carlo estimate: 0 for a collision.
 pub fn true_quality(sim: &Simulator, unit: &[f64], seed: u64) -> f64 {
-    let o = sim.observe_unit(unit, seed);
+    true_quality_of(&sim.observe_unit(unit, seed))
+}
+
+/// An observation's true quality (module doc): a collision counts as 0, no penalty.
+fn true_quality_of(o: &Observation) -> f64 {
     if o.collision { 0.0 } else { o.quality }
 }
 
@@ -313,7 +317,7 @@ pub fn monte_carlo_samples(sim: &Simulator, x: &[f64], seed: u64, samples: usize
         .par_iter()
         .map(|(p, s)| {
             let o = sim.observe_unit(p, *s);
-            (if o.collision { 0.0 } else { o.quality }, o.collision)
+            (true_quality_of(&o), o.collision)
         })
         .collect();
     let n = outcomes.len() as f64;
@@ -462,33 +466,33 @@ fn study_simulator(study: &Study, args: &Args) -> Result<Simulator> {
 /// Runs one optimisation against the server and writes its CSV, with its own progress bar.
 pub fn run(args: &Args) -> Result<Summary> {
     let bar = progress_bar(0, args.quiet);
-    let summary = run_with_progress(args, &bar)?;
+    let summary = run_on(args, None, &bar)?;
     bar.finish();
     Ok(summary)
 }
 
-/// As [`run`], advancing `bar` by one per tell (its length is set when it is 0).
-pub fn run_with_progress(args: &Args, bar: &ProgressBar) -> Result<Summary> {
-    run_on(args, None, bar)
-}
-
-/// As [`run_with_progress`], a new study simulated by `shared` when given: the simulator of
-/// `args.object` and `args.measure`, one that several runs share (with its bounds, its 2-D
-/// plane and its memo, [`Simulator::with_memo`]). A joined study (`args.study`) is simulated
-/// as its metadata says.
+/// As [`run`], advancing `bar` by one per tell (its length is set when it is 0); a new study
+/// is simulated by `shared` when given: the simulator of `args.object` and `args.measure`, one
+/// that several runs share (with its bounds, its 2-D plane and its memo,
+/// [`Simulator::with_memo`]). A joined study (`args.study`) is simulated as its metadata says.
 pub fn run_on(args: &Args, shared: Option<&Simulator>, bar: &ProgressBar) -> Result<Summary> {
     let client = Client::new(&args.server)?;
     let own;
-    let (study, sim) = match (args.study, shared) {
-        (Some(id), _) => {
+    let (study, sim) = match args.study {
+        Some(id) => {
             let study = client.block(client.api().study(id))?;
             own = study_simulator(&study, args)?;
             (study, &own)
         }
-        (None, Some(sim)) => (create_study(&client, args, sim)?, sim),
-        (None, None) => {
-            own = simulator(args.object, args.measure);
-            (create_study(&client, args, &own)?, &own)
+        None => {
+            let sim = match shared {
+                Some(sim) => sim,
+                None => {
+                    own = simulator(args.object, args.measure);
+                    &own
+                }
+            };
+            (create_study(&client, args, sim)?, sim)
         }
     };
     let sid = study.id;

@@ -15,6 +15,7 @@ pub mod report;
 pub mod robust;
 pub mod shares;
 
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -326,19 +327,12 @@ pub fn run(args: &Args) -> Result<Outcome> {
         .clamp(1, todo.len().max(1));
     // One simulator per object for all its runs: its bounds and its 2-D plane are found once,
     // and its memo simulates once what the paired runs share (`Simulator::with_memo`).
-    let mut simulators: Vec<(ObjectKind, Simulator)> = Vec::new();
+    let mut simulators: HashMap<ObjectKind, Simulator> = HashMap::new();
     for spec in &todo {
-        if !simulators.iter().any(|(o, _)| *o == spec.object) {
-            let sim = optimize::simulator(spec.object, args.measure).with_memo();
-            simulators.push((spec.object, sim));
-        }
-    }
-    let simulator = |object| {
         simulators
-            .iter()
-            .find_map(|(o, sim)| (*o == object).then_some(sim))
-            .expect("a simulator for every object of the plan")
-    };
+            .entry(spec.object)
+            .or_insert_with(|| optimize::simulator(spec.object, args.measure).with_memo());
+    }
     let next = AtomicUsize::new(0);
     let finished = AtomicUsize::new(0);
     let failures: Mutex<Vec<String>> = Mutex::new(Vec::new());
@@ -346,7 +340,7 @@ pub fn run(args: &Args) -> Result<Outcome> {
         for _ in 0..jobs {
             scope.spawn(|| {
                 while let Some(spec) = todo.get(next.fetch_add(1, Ordering::Relaxed)) {
-                    let sim = simulator(spec.object);
+                    let sim = &simulators[&spec.object];
                     match run_one(args, spec, sim, &server, &dir, &bar) {
                         Ok(()) => {
                             let n = finished.fetch_add(1, Ordering::Relaxed) + 1;
