@@ -75,7 +75,10 @@ pub fn run(args: &Args) -> Result<Demo> {
         .with_context(|| format!("creating {}", args.out.display()))?;
     let db = tempfile::tempdir().context("a directory for the demo's database")?;
     let server = Server::at_or_local(args.server.as_deref(), &db.path().join("ubo.db"))?;
-    let sim = optimize::simulator(args.object, args.measure);
+    // One simulator for both runs and the picture: its bounds are found once, and the trials
+    // the two runs share (their initial design, the Monte Carlo samples of an incumbent they
+    // share) are simulated once, from its memo the same bits (`Simulator::with_memo`).
+    let sim = optimize::simulator(args.object, args.measure).with_memo();
     let mut runs = Vec::new();
     for (label, strategy, csv) in RUNS {
         eprintln!("{label} on the {}:", args.object);
@@ -91,7 +94,9 @@ pub fn run(args: &Args) -> Result<Demo> {
             out: Some(args.out.join(csv)),
             ..optimize::Args::new(server.base())
         };
-        let summary = optimize::run(&run)?;
+        let bar = optimize::progress_bar(0, run.quiet);
+        let summary = optimize::run_on(&run, Some(&sim), &bar)?;
+        bar.finish();
         let trials: Vec<_> = summary
             .rows
             .iter()
