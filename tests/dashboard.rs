@@ -199,6 +199,25 @@ where
     body(driver).await;
 }
 
+/// A server of its own on a fresh SQLite file, started with `args`; the file goes with it.
+struct Served {
+    server: Binary,
+    _dir: tempfile::TempDir,
+}
+
+async fn serve(args: &[&str]) -> Served {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Binary::start(&dir.path().join("ubo.db"), args).await;
+    Served { server, _dir: dir }
+}
+
+/// The end of a browser test: no console errors but refused calls answered with `refused`
+/// (see [`assert_no_console_errors`]), then the browser closed.
+async fn finish(browser: Browser, refused: Option<u16>) {
+    assert_no_console_errors(&browser, refused).await;
+    browser.close().await.unwrap();
+}
+
 // ---- what the page shows --------------------------------------------------------------------
 
 /// The dashboard's number format (format.js `num`): 4 significant digits, fixed for exponents
@@ -407,8 +426,7 @@ async fn best(client: &Client, study: i64) -> Best {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_list_shows_each_study_with_its_counts_and_incumbents() {
     with_browser(|driver| async move {
-        let dir = tempfile::tempdir().unwrap();
-        let server = Binary::start(&dir.path().join("ubo.db"), &[]).await;
+        let Served { server, _dir } = serve(&[]).await;
         let study = run_study(&server.client, "list-2d").await;
         let _empty: Study = server
             .post(
@@ -483,8 +501,7 @@ async fn the_list_shows_each_study_with_its_counts_and_incumbents() {
             "study 999 does not exist"
         );
         screenshot(&browser, &shots_dir(), "error.png").await;
-        assert_no_console_errors(&browser, Some(404)).await;
-        browser.close().await.unwrap();
+        finish(browser, Some(404)).await;
     })
     .await;
 }
@@ -492,8 +509,7 @@ async fn the_list_shows_each_study_with_its_counts_and_incumbents() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_study_page_shows_trials_incumbents_convergence_and_the_model() {
     with_browser(|driver| async move {
-        let dir = tempfile::tempdir().unwrap();
-        let server = Binary::start(&dir.path().join("ubo.db"), &[]).await;
+        let Served { server, _dir } = serve(&[]).await;
         let study = run_study(&server.client, "page-2d").await;
         let best = best(&server.client, study.id).await;
         let browser = driver.session().await;
@@ -624,8 +640,7 @@ async fn the_study_page_shows_trials_incumbents_convergence_and_the_model() {
 
         browser.execute("window.scrollTo(0, 0); return true;", vec![]).await.unwrap();
         screenshot(&browser, &shots_dir(), "study.png").await;
-        assert_no_console_errors(&browser, None).await;
-        browser.close().await.unwrap();
+        finish(browser, None).await;
     })
     .await;
 }
@@ -633,8 +648,7 @@ async fn the_study_page_shows_trials_incumbents_convergence_and_the_model() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_study_page_follows_new_trials_without_a_reload() {
     with_browser(|driver| async move {
-        let dir = tempfile::tempdir().unwrap();
-        let server = Binary::start(&dir.path().join("ubo.db"), &[]).await;
+        let Served { server, _dir } = serve(&[]).await;
         let study = run_study(&server.client, "live-2d").await;
         let browser = driver.session().await;
         browser
@@ -676,8 +690,7 @@ async fn the_study_page_follows_new_trials_without_a_reload() {
         )
         .await;
         screenshot(&browser, &shots_dir(), "live-after.png").await;
-        assert_no_console_errors(&browser, None).await;
-        browser.close().await.unwrap();
+        finish(browser, None).await;
     })
     .await;
 }
@@ -685,10 +698,8 @@ async fn the_study_page_follows_new_trials_without_a_reload() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_server_with_tokens_gets_a_token_prompt_then_works_with_a_read_token() {
     with_browser(|driver| async move {
-        let dir = tempfile::tempdir().unwrap();
         let admin = format!("ubo_{}", "a1B2c3D4e5".repeat(5).get(..43).unwrap());
-        let server =
-            Binary::start(&dir.path().join("ubo.db"), &["--bootstrap-token", &admin]).await;
+        let Served { server, _dir } = serve(&["--bootstrap-token", &admin]).await;
         let lab = Client::new(server.client.base())
             .unwrap()
             .with_token(admin)
@@ -747,18 +758,16 @@ async fn a_server_with_tokens_gets_a_token_prompt_then_works_with_a_read_token()
         screenshot(&browser, &shots_dir(), "token-study.png").await;
 
         // The only errors are the refused calls before the token (Chromium logs them).
-        assert_no_console_errors(&browser, Some(401)).await;
-        browser.close().await.unwrap();
+        finish(browser, Some(401)).await;
     })
     .await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn pages_and_assets_have_strict_headers_and_unknown_ones_are_404_problems() {
-    let dir = tempfile::tempdir().unwrap();
     // A server with tokens: the pages themselves need none.
     let admin = format!("ubo_{}", "Z".repeat(43));
-    let server = Binary::start(&dir.path().join("ubo.db"), &["--bootstrap-token", &admin]).await;
+    let Served { server, _dir } = serve(&["--bootstrap-token", &admin]).await;
     let http = server.client.http();
     for (path, content_type) in [
         ("/", "text/html; charset=utf-8"),
@@ -857,8 +866,7 @@ async fn readme_screenshots() {
             .unwrap();
         tokio::time::sleep(Duration::from_millis(300)).await;
         screenshot(&browser, &shots, "slice.png").await;
-        assert_no_console_errors(&browser, None).await;
-        browser.close().await.unwrap();
+        finish(browser, None).await;
     })
     .await;
 }
