@@ -94,6 +94,13 @@ async fn bad_requests_get_problem_bodies_and_change_nothing(backend: Backend) {
     let import = "/v1/studies/1/trials".to_owned();
     let predict = "/v1/studies/1/predict".to_owned();
     let big = format!("{{\"name\": \"{}\"}}", "x".repeat(2 << 20));
+    // {"note":"..."} one byte over the metadata's bound as compact JSON.
+    let over_metadata = json!({
+        "name": "a",
+        "parameters": [{"name": "x", "low": 0, "high": 1}],
+        "metadata": {"note": "m".repeat(ubo::app::MAX_METADATA_BYTES - 10)},
+    })
+    .to_string();
     let cases = vec![
         // The transport: syntax, media type, size, routes, methods.
         case("malformed JSON", "POST", ask.clone(), "{\"count\": ").expect(400, "malformed-json"),
@@ -243,6 +250,9 @@ async fn bad_requests_get_problem_bodies_and_change_nothing(backend: Backend) {
         case("metadata not an object", "POST", s.clone(), r#"{"name": "a", "parameters": [{"name": "x", "low": 0, "high": 1}], "metadata": [1]}"#)
             .expect(422, "invalid-request")
             .at("/metadata"),
+        case("metadata over its bound", "POST", s.clone(), &over_metadata)
+            .expect(422, "invalid-request")
+            .at("/metadata"),
         // Ask.
         case("negative count", "POST", ask.clone(), r#"{"count": -1}"#)
             .expect(422, "invalid-request")
@@ -369,5 +379,22 @@ async fn predict_before_any_observation_is_a_conflict(backend: Backend) {
     )
     .await;
     assert_eq!(p.kind, "/problems/no-observations");
+    server.stop().await;
+}
+
+/// Metadata of exactly its bound (as compact JSON) is kept whole; one byte more is refused
+/// above.
+#[tokio::test]
+async fn metadata_at_its_bound_is_kept() {
+    let server = TestServer::start().await;
+    let note = "m".repeat(ubo::app::MAX_METADATA_BYTES - 11);
+    let mut body = quick_study("labelled", 2);
+    body["metadata"] = json!({ "note": note });
+    let study = server.create_study(body).await;
+    assert_eq!(
+        serde_json::to_vec(&study.metadata).unwrap().len(),
+        ubo::app::MAX_METADATA_BYTES
+    );
+    assert_eq!(study.metadata["note"], json!(note));
     server.stop().await;
 }

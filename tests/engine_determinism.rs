@@ -180,3 +180,101 @@ fn the_number_of_threads_does_not_change_the_bits() {
         assert_eq!(one, run(3), "{mode:?}");
     }
 }
+
+/// A stop at any of a call's checks (the chains' sweeps, the global stage, the settle, the
+/// local stage, the end) fails the call with `Interrupted` and leaves the chain as it was, so
+/// that the next call gives what an uninterrupted one gives; for sampled and for fixed
+/// hyperparameters (whose fit asks nothing), and for a batch of two (whose second point is
+/// maximised on fantasies of the first).
+#[test]
+fn a_stop_at_any_point_fails_the_call_and_changes_nothing() {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use ubo::study::Hyperparameters;
+    use ubo::study::engine::EngineError;
+    let data = observations(10);
+    let context = AskContext::new(10, &data, &[]);
+    for mode in [
+        Hyperparameters::default(),
+        Hyperparameters::Fixed {
+            length_scales: vec![0.3, 0.3],
+            signal_variance: 1.0,
+        },
+    ] {
+        let mut s = settings(6);
+        s.hyperparameters = mode.clone();
+        // Fitted once on nine observations, so that the call on ten advances the chain.
+        let prepared = || {
+            let mut engine = Engine::new(2, s.clone()).unwrap();
+            engine
+                .suggest(&AskContext::new(9, &data[..9], &[]), 1)
+                .unwrap();
+            engine
+        };
+        let stopping_at = |k: usize| {
+            let calls = AtomicUsize::new(0);
+            Arc::new(move || calls.fetch_add(1, Ordering::Relaxed) >= k)
+        };
+        let mut reference = prepared();
+        reference.set_stop(stopping_at(usize::MAX));
+        let expected = reference.suggest(&context, 2).unwrap();
+        let checks = {
+            let counted = Arc::new(AtomicUsize::new(0));
+            let counter = counted.clone();
+            let mut engine = prepared();
+            engine.set_stop(Arc::new(move || {
+                counter.fetch_add(1, Ordering::Relaxed);
+                false
+            }));
+            engine.suggest(&context, 2).unwrap();
+            counted.load(Ordering::Relaxed)
+        };
+        assert!(checks >= 4, "{mode:?}: {checks} checks");
+        for k in 0..checks {
+            let mut engine = prepared();
+            let before = engine.chain_state().cloned();
+            engine.set_stop(stopping_at(k));
+            let stopped = engine.suggest(&context, 2);
+            assert_eq!(
+                stopped,
+                Err(EngineError::Interrupted),
+                "{mode:?}, a stop at check {k} of {checks}"
+            );
+            assert_eq!(engine.chain_state(), before.as_ref(), "{mode:?}, check {k}");
+            engine.set_stop(stopping_at(usize::MAX));
+            assert_eq!(
+                engine.suggest(&context, 2).unwrap(),
+                expected,
+                "{mode:?}, after a stop at check {k}"
+            );
+        }
+    }
+}
+
+/// Every suggestion lies in the unit cube, also when the sigma points' spacing is longer than
+/// the cube (input noise the whole range with a large k: no lattice, a Latin hypercube) and
+/// every candidate is excluded (a separation wider than the cube: the farthest candidate).
+#[test]
+fn suggestions_stay_in_the_cube_when_the_noise_is_as_wide_as_it() {
+    for seed in 0..10 {
+        let mut s = EngineSettings::paper(1, Strategy::Ubo, seed);
+        s.initial_design = 0;
+        s.input_noise = vec![1.0];
+        s.sigma_point_k = 100.0;
+        s.min_separation = 10.0;
+        let one = [Observation {
+            x: vec![0.5],
+            y: 1.0,
+        }];
+        let x = Engine::new(1, s)
+            .unwrap()
+            .suggest(&AskContext::new(0, &one, &[]), 1)
+            .unwrap()
+            .remove(0)
+            .x;
+        assert!(
+            x.iter().all(|c| (0.0..=1.0).contains(c)),
+            "seed {seed}: {x:?}"
+        );
+    }
+}

@@ -37,6 +37,12 @@ pub const MAX_ASK: u32 = 64;
 /// The most points one predict may evaluate.
 pub const MAX_PREDICT: usize = 1000;
 
+/// The most bytes a study's metadata may take, as compact JSON: labels (the object, the robot,
+/// the operator), not data. Every read of the study parses it again, and a page of studies holds
+/// up to a thousand, so without a bound one study's metadata near the request body's limit
+/// would cost every list of studies a thousand times that.
+pub const MAX_METADATA_BYTES: usize = 16 * 1024;
+
 /// A study to create, as a request gives it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StudyRequest {
@@ -96,6 +102,17 @@ impl StudyRequest {
                 "/metadata",
                 "metadata must be a JSON object",
             ));
+        } else {
+            let bytes = serde_json::to_vec(&metadata).map_or(usize::MAX, |b| b.len());
+            if bytes > MAX_METADATA_BYTES {
+                violations.push(Violation::new(
+                    "/metadata",
+                    format!(
+                        "metadata must take at most {MAX_METADATA_BYTES} bytes as compact JSON, \
+                         got {bytes}"
+                    ),
+                ));
+            }
         }
         match (space, settings) {
             (Some(space), Some(settings)) if violations.is_empty() => Ok(NewStudy {

@@ -4,7 +4,7 @@
 
 use serde_json::{Value, json};
 
-use crate::app::{MAX_ASK, MAX_PREDICT};
+use crate::app::{MAX_ASK, MAX_METADATA_BYTES, MAX_PREDICT};
 use crate::study::counts::MAX_TRIALS;
 use crate::study::lease::MAX_LEASE_SECONDS;
 use crate::study::outcome::MAX_QUALITY;
@@ -107,7 +107,12 @@ pub fn apply(doc: &mut Value) {
     c(
         doc,
         &["StudyCreate", "properties", "metadata"],
-        json!({"type": ["object", "null"]}),
+        json!({
+            "type": ["object", "null"],
+            "description": format!(
+                "Free-form labels: a JSON object of at most {MAX_METADATA_BYTES} bytes as compact JSON."
+            ),
+        }),
     );
 
     let noise = json!({"minimum": 0.0, "maximum": bounds::INPUT_NOISE});

@@ -107,12 +107,14 @@ pub struct SigmaLattice {
 }
 
 impl SigmaLattice {
-    /// The lattice for these sigma points, or None when an axis has no input noise or when
-    /// evaluating the lattice with its margin would take more than `max_evaluations` EIs.
+    /// The lattice for these sigma points, or None when an axis has no input noise, when an
+    /// axis's spacing is longer than the cube (its origin, drawn in [0, h), could then lie
+    /// outside it, and one node per axis shares nothing), or when evaluating the lattice with
+    /// its margin would take more than `max_evaluations` EIs.
     pub fn new<R: Rng>(sigma: &SigmaPoints, max_evaluations: usize, rng: &mut R) -> Option<Self> {
         let d = sigma.offsets()[0].len();
         let steps: Vec<f64> = (0..d).map(|i| sigma.offsets()[1 + i][i]).collect();
-        if steps.iter().any(|h| h.is_nan() || *h <= 1e-9) {
+        if steps.iter().any(|h| h.is_nan() || *h <= 1e-9 || *h > 1.0) {
             return None;
         }
         let origin: Vec<f64> = steps.iter().map(|h| h * rng.random::<f64>()).collect();
@@ -221,6 +223,47 @@ impl SigmaLattice {
 mod tests {
     use super::*;
     use crate::math::seeded_rng;
+
+    /// Every node lies in the unit cube, whatever the origin drawn, up to a spacing of the whole
+    /// cube; a longer spacing (input noise a large share of the range, or a large k) gives no
+    /// lattice, since its one node per axis could lie outside.
+    #[test]
+    fn nodes_lie_in_the_cube_and_spacings_longer_than_it_give_no_lattice() {
+        let cases = [
+            (0.03, 1.0),
+            (0.2, 1.0),
+            (0.5, 1.0),
+            (0.577, 1.0),
+            (0.5, 3.0),
+            (0.0905, 120.0),
+            (0.091, 120.0),
+        ];
+        for (sd, k) in cases {
+            let sigma = SigmaPoints::new(&[sd, sd], k);
+            let h = sigma.offsets()[1][0];
+            for seed in 0..20 {
+                let lattice = SigmaLattice::new(&sigma, usize::MAX, &mut seeded_rng(&[seed]));
+                if h > 1.0 {
+                    assert!(lattice.is_none(), "spacing {h}");
+                    continue;
+                }
+                let lattice = lattice.expect("a lattice");
+                let evaluations = lattice.evaluation_points(&sigma).nrows();
+                let stage =
+                    lattice.unscented(&sigma, &vec![0.0; evaluations], &vec![true; evaluations]);
+                assert!(!stage.is_empty());
+                for i in 0..stage.len() {
+                    assert!(
+                        stage.point(i).iter().all(|c| (0.0..=1.0).contains(c)),
+                        "spacing {h}, seed {seed}: {:?}",
+                        stage.point(i)
+                    );
+                }
+            }
+        }
+        let long = SigmaPoints::new(&[0.3, 0.01], 100.0);
+        assert!(SigmaLattice::new(&long, usize::MAX, &mut seeded_rng(&[1])).is_none());
+    }
 
     /// Lattice UEI equals the sigma-point average computed point by point, for unclipped and
     /// clipped sigma points.

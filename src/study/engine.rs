@@ -181,8 +181,9 @@ impl From<Interrupted> for EngineError {
     }
 }
 
-/// Asked between the steps of a long engine call; once it answers true the call stops and
-/// fails with [`EngineError::Interrupted`], leaving the engine as it was before the call.
+/// Asked between the steps of a long engine call; once it answers true (and it must keep
+/// answering true, as a deadline or a shutdown does) the call stops and fails with
+/// [`EngineError::Interrupted`], leaving the engine as it was before the call.
 pub type Stop = Arc<dyn Fn() -> bool + Send + Sync>;
 
 /// Seed-stream tags, so that each use of randomness draws from its own stream.
@@ -190,6 +191,13 @@ const STREAM_DESIGN: u64 = 1;
 const STREAM_CHAIN: u64 = 2;
 const STREAM_MAXIMISER: u64 = 3;
 const STREAM_RANDOM: u64 = 4;
+
+/// The work, in multiply-adds of the forward substitutions (about n^2 / 2 per particle and
+/// evaluation point at n rows), after which a batch of acquisition values asks the call's
+/// [`Stop`] again: a fraction of a second, so that a deadline holds within about that even
+/// where one batch is a Latin hypercube of 8,000 points in 16 dimensions at 1,000
+/// observations (minutes of work in one piece). Ordinary batches take one piece.
+const STOP_CHECK_WORK: usize = 1 << 30;
 
 /// How many uniform draws a random point may take to land outside the separation of every
 /// observed and pending point (each draw almost always does).
@@ -320,6 +328,22 @@ impl Engine {
     /// believer"); no model-based or random point comes closer than the study's separation to
     /// them or to an observed point.
     pub fn suggest(
+        &mut self,
+        context: &AskContext<'_>,
+        count: usize,
+    ) -> Result<Vec<Suggestion>, EngineError> {
+        // A call that fails after its fit advanced the chain leaves the chain as it was (and
+        // drops the model fitted from the advanced one), as a call stopped during the fit does.
+        let chain = self.chain.clone();
+        let suggestions = self.suggest_batch(context, count);
+        if suggestions.is_err() && self.chain != chain {
+            self.chain = chain;
+            self.fitted = None;
+        }
+        suggestions
+    }
+
+    fn suggest_batch(
         &mut self,
         context: &AskContext<'_>,
         count: usize,
@@ -464,27 +488,34 @@ impl Engine {
             &fantasised
         };
         let excluded = |x: &[f64]| kept_off.iter().any(|p| separation.too_close(p, x));
+        let evaluations_per_point = match strategy {
+            Strategy::Bo => 1,
+            Strategy::Ubo => sigma.len(),
+        };
+        let rows = observations.len() + chosen.len();
+        let work_per_point = evaluations_per_point * mixture.particles().len() * rows * rows / 2;
+        let chunk = (STOP_CHECK_WORK / work_per_point.max(1)).max(1);
         // Excluded points are worth nothing, and so is every point once stopped (the local
-        // search then ends in a few cheap rounds). Only the other points are computed: a point's
-        // value does not depend on the batch it comes in.
+        // search then ends in a few cheap rounds). Only the other points are computed, in
+        // chunks between which `stop` is asked again: a point's value does not depend on the
+        // batch it comes in.
         let mut acquisition = |batch: &[Vec<f64>]| -> Vec<f64> {
             let mut values = vec![f64::NEG_INFINITY; batch.len()];
-            if stop() {
-                return values;
-            }
             let open: Vec<usize> = (0..batch.len()).filter(|&i| !excluded(&batch[i])).collect();
-            if open.is_empty() {
-                return values;
-            }
-            let pts = Mat::from_fn(open.len(), dims, |r, k| batch[open[r]][k]);
-            let computed = match strategy {
-                Strategy::Bo => mixture.expected_improvement(pts.as_ref(), target),
-                Strategy::Ubo => {
-                    mixture.unscented_expected_improvement(pts.as_ref(), &sigma, target)
+            for part in open.chunks(chunk) {
+                if stop() {
+                    break;
                 }
-            };
-            for (i, v) in open.into_iter().zip(computed) {
-                values[i] = v;
+                let pts = Mat::from_fn(part.len(), dims, |r, k| batch[part[r]][k]);
+                let computed = match strategy {
+                    Strategy::Bo => mixture.expected_improvement(pts.as_ref(), target),
+                    Strategy::Ubo => {
+                        mixture.unscented_expected_improvement(pts.as_ref(), &sigma, target)
+                    }
+                };
+                for (&i, v) in part.iter().zip(computed) {
+                    values[i] = v;
+                }
             }
             values
         };
@@ -542,12 +573,17 @@ impl Engine {
         );
         drop(settle);
         let _local = stage_span!(stage::LOCAL);
-        Ok(
-            match refine(&mut acquisition, &stage, dims, &maximiser, &excluded) {
-                Some((x, _)) => x,
-                None => stage.farthest_from(&kept_off, |a, b| separation.scaled_distance(a, b)),
-            },
-        )
+        let refined = refine(&mut acquisition, &stage, dims, &maximiser, &excluded);
+        // Once stopped, every value the maximiser asked for was minus infinity, so its point is
+        // none or one that depends on when the stop came: the call fails as a stop during the
+        // fit does (a stop, once it answers true, keeps answering true).
+        if stop() {
+            return Err(EngineError::Interrupted);
+        }
+        Ok(match refined {
+            Some((x, _)) => x,
+            None => stage.farthest_from(&kept_off, |a, b| separation.scaled_distance(a, b)),
+        })
     }
 
     /// The model for `observations`, refitted only when they changed.
