@@ -182,10 +182,10 @@ fn the_number_of_threads_does_not_change_the_bits() {
 }
 
 /// A stop at any of a call's checks (the chains' sweeps, the global stage, the settle, the
-/// local stage, the end) fails the call with `Interrupted` and leaves the chain as it was, so
-/// that the next call gives what an uninterrupted one gives; for sampled and for fixed
-/// hyperparameters (whose fit asks nothing), and for a batch of two (whose second point is
-/// maximised on fantasies of the first).
+/// local stage) fails the call with `Interrupted` and leaves the chain as it was, so that the
+/// next call gives what an uninterrupted one gives, and a stop after the last check fails
+/// nothing; for sampled and for fixed hyperparameters (whose fit asks nothing), and for a batch
+/// of two (whose second point is maximised on fantasies of the first).
 #[test]
 fn a_stop_at_any_point_fails_the_call_and_changes_nothing() {
     use std::sync::Arc;
@@ -230,6 +230,9 @@ fn a_stop_at_any_point_fails_the_call_and_changes_nothing() {
             counted.load(Ordering::Relaxed)
         };
         assert!(checks >= 4, "{mode:?}: {checks} checks");
+        let mut late = prepared();
+        late.set_stop(stopping_at(checks));
+        assert_eq!(late.suggest(&context, 2), Ok(expected.clone()), "{mode:?}");
         for k in 0..checks {
             let mut engine = prepared();
             let before = engine.chain_state().cloned();

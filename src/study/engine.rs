@@ -1,6 +1,7 @@
 //! The optimisation engine of one study: from settings and observations to the next points,
 //! the incumbents and predictions. Synchronous and free of I/O; all points are in the unit cube.
 
+use std::cell::Cell;
 use std::sync::Arc;
 
 use faer::{Mat, MatRef};
@@ -181,9 +182,8 @@ impl From<Interrupted> for EngineError {
     }
 }
 
-/// Asked between the steps of a long engine call; once it answers true (and it must keep
-/// answering true, as a deadline or a shutdown does) the call stops and fails with
-/// [`EngineError::Interrupted`], leaving the engine as it was before the call.
+/// Asked between the steps of a long engine call; once it answers true the call stops and
+/// fails with [`EngineError::Interrupted`], leaving the engine as it was before the call.
 pub type Stop = Arc<dyn Fn() -> bool + Send + Sync>;
 
 /// Seed-stream tags, so that each use of randomness draws from its own stream.
@@ -476,7 +476,15 @@ impl Engine {
             .into_iter()
             .map(<[f64]>::to_vec)
             .collect();
-        let stop = self.stop.clone();
+        let call_stop = self.stop.clone();
+        // Whether one of the maximiser's checks found the call stopped: every value asked for
+        // from then on is minus infinity, so the point found would depend on when the stop came.
+        let stopped = Cell::new(false);
+        let stop = || {
+            let now = call_stop();
+            stopped.set(stopped.get() || now);
+            now
+        };
         let fitted = self.fit(observations)?;
         let target = fitted.improvement_target;
         let fantasised;
@@ -574,10 +582,9 @@ impl Engine {
         drop(settle);
         let _local = stage_span!(stage::LOCAL);
         let refined = refine(&mut acquisition, &stage, dims, &maximiser, &excluded);
-        // Once stopped, every value the maximiser asked for was minus infinity, so its point is
-        // none or one that depends on when the stop came: the call fails as a stop during the
-        // fit does (a stop, once it answers true, keeps answering true).
-        if stop() {
+        // A maximiser cut short fails the call, as a stop during the fit does; one that finished
+        // before the stop came keeps its point.
+        if stopped.get() {
             return Err(EngineError::Interrupted);
         }
         Ok(match refined {
