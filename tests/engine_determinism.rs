@@ -215,10 +215,8 @@ fn a_stop_at_any_point_fails_the_call_and_changes_nothing() {
             let calls = AtomicUsize::new(0);
             Arc::new(move || calls.fetch_add(1, Ordering::Relaxed) >= k)
         };
-        let mut reference = prepared();
-        reference.set_stop(stopping_at(usize::MAX));
-        let expected = reference.suggest(&context, 2).unwrap();
-        let checks = {
+        // An uninterrupted call: its suggestions, and how many checks it made.
+        let (expected, checks) = {
             let counted = Arc::new(AtomicUsize::new(0));
             let counter = counted.clone();
             let mut engine = prepared();
@@ -226,8 +224,8 @@ fn a_stop_at_any_point_fails_the_call_and_changes_nothing() {
                 counter.fetch_add(1, Ordering::Relaxed);
                 false
             }));
-            engine.suggest(&context, 2).unwrap();
-            counted.load(Ordering::Relaxed)
+            let expected = engine.suggest(&context, 2).unwrap();
+            (expected, counted.load(Ordering::Relaxed))
         };
         assert!(checks >= 4, "{mode:?}: {checks} checks");
         let mut late = prepared();
