@@ -1,6 +1,9 @@
 //! The engine's contract with storage: same inputs, same bits; a restored chain continues exactly;
 //! batches and pending points never repeat a point.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
 use ubo::study::engine::AskContext;
 use ubo::study::engine::ChainState;
 use ubo::study::{Engine, EngineSettings, Observation, Strategy, Suggestion};
@@ -182,14 +185,14 @@ fn the_number_of_threads_does_not_change_the_bits() {
 }
 
 /// A stop at any of a call's checks (the chains' sweeps, the global stage, the settle, the
-/// local stage) fails the call with `Interrupted` and leaves the chain as it was, so that the
-/// next call gives what an uninterrupted one gives, and a stop after the last check fails
-/// nothing; for sampled and for fixed hyperparameters (whose fit asks nothing), and for a batch
-/// of two (whose second point is maximised on fantasies of the first).
+/// local stage) fails the call with `Interrupted`, keeping only completed work: the next call
+/// gives what an uninterrupted one gives, on the same engine and on one rebuilt from the
+/// stopped call's chain state (as the server does); a stop at the first check changes nothing
+/// and a stop after the last fails nothing; for sampled and for fixed hyperparameters (whose
+/// fit asks nothing), and for a batch of two (whose second point is maximised on fantasies of
+/// the first).
 #[test]
-fn a_stop_at_any_point_fails_the_call_and_changes_nothing() {
-    use std::sync::Arc;
-    use std::sync::atomic::{AtomicUsize, Ordering};
+fn a_stopped_call_fails_and_the_next_gives_what_an_unstopped_one_gives() {
     use ubo::study::Hyperparameters;
     use ubo::study::engine::EngineError;
     let data = observations(10);
@@ -210,10 +213,6 @@ fn a_stop_at_any_point_fails_the_call_and_changes_nothing() {
                 .suggest(&AskContext::new(9, &data[..9], &[]), 1)
                 .unwrap();
             engine
-        };
-        let stopping_at = |k: usize| {
-            let calls = AtomicUsize::new(0);
-            Arc::new(move || calls.fetch_add(1, Ordering::Relaxed) >= k)
         };
         // An uninterrupted call: its suggestions, and how many checks it made.
         let (expected, checks) = {
@@ -241,7 +240,15 @@ fn a_stop_at_any_point_fails_the_call_and_changes_nothing() {
                 Err(EngineError::Interrupted),
                 "{mode:?}, a stop at check {k} of {checks}"
             );
-            assert_eq!(engine.chain_state(), before.as_ref(), "{mode:?}, check {k}");
+            if k == 0 {
+                assert_eq!(engine.chain_state(), before.as_ref(), "{mode:?}");
+            }
+            let mut rebuilt = Engine::restore(2, s.clone(), engine.chain_state().cloned()).unwrap();
+            assert_eq!(
+                rebuilt.suggest(&context, 2).unwrap(),
+                expected,
+                "{mode:?}, rebuilt after a stop at check {k}"
+            );
             engine.set_stop(stopping_at(usize::MAX));
             assert_eq!(
                 engine.suggest(&context, 2).unwrap(),
@@ -250,6 +257,54 @@ fn a_stop_at_any_point_fails_the_call_and_changes_nothing() {
             );
         }
     }
+}
+
+/// A stop that comes before every call's burn-in is done (the server's time limit on a
+/// study that imported many observations before its first model-based ask) does not make the
+/// study start the fit again each time: each call keeps its sweeps in the chain state, the
+/// sweeps still owed fall from call to call, and the call that finishes suggests what one
+/// unstopped call suggests.
+#[test]
+fn a_burn_in_stopped_again_and_again_ends_where_an_unstopped_one_does() {
+    use ubo::study::engine::EngineError;
+    let data = observations(12);
+    let context = AskContext::new(12, &data, &[]);
+    let s = settings(8);
+    let expected = Engine::new(2, s.clone())
+        .unwrap()
+        .suggest(&context, 1)
+        .unwrap();
+    let owed = |chain: &Option<ChainState>| -> usize {
+        chain.as_ref().map_or(usize::MAX, |c| {
+            c.unfinished.iter().map(|p| p.sweeps_left).sum()
+        })
+    };
+    let mut saved: Option<ChainState> = None;
+    let mut stops = 0;
+    let suggested = loop {
+        let mut engine = Engine::restore(2, s.clone(), saved.clone()).unwrap();
+        engine.set_stop(stopping_at(150));
+        let result = engine.suggest(&context, 1);
+        let chain = engine.chain_state().cloned();
+        match result {
+            Ok(suggested) => break suggested,
+            Err(EngineError::Interrupted) => {
+                assert!(owed(&chain) < owed(&saved), "stop {stops}: no progress");
+                stops += 1;
+            }
+            Err(e) => panic!("{e}"),
+        }
+        saved = chain;
+    };
+    // 10 chains x 100 burn-in sweeps, at most 150 of them a call (a sweep per check).
+    assert!(stops >= 6, "stopped {stops} times");
+    assert_eq!(suggested, expected);
+}
+
+/// A stop that answers true from its `k`-th check on (counting from 0).
+fn stopping_at(k: usize) -> Arc<dyn Fn() -> bool + Send + Sync> {
+    let calls = AtomicUsize::new(0);
+    Arc::new(move || calls.fetch_add(1, Ordering::Relaxed) >= k)
 }
 
 /// Every suggestion lies in the unit cube, also when the sigma points' spacing is longer than

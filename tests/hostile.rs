@@ -537,8 +537,9 @@ async fn slow_clients_foreign_hosts_and_other_origins_are_refused(backend: Backe
 
 on_both_backends!(long_engine_calls_stop_at_their_limit_and_at_sigterm, #[tokio::test(flavor = "multi_thread", worker_threads = 2)]);
 
-/// Case 2 at run time: an engine call past the server's limit stops and answers 503 (nothing
-/// stored, the server free); and SIGTERM stops the server within 5 s while an engine call runs.
+/// Case 2 at run time: an engine call past the server's limit stops and answers 503 (no trial
+/// stored, the server free; the fit's sweeps kept, so that the next ask owes fewer); and
+/// SIGTERM stops the server within 5 s while an engine call runs.
 async fn long_engine_calls_stop_at_their_limit_and_at_sigterm(backend: Backend) {
     let dir = tempfile::tempdir().unwrap();
     let db = backend.fresh_db(dir.path()).await;
@@ -575,9 +576,31 @@ async fn long_engine_calls_stop_at_their_limit_and_at_sigterm(backend: Backend) 
         start.elapsed()
     );
     assert!(
-        problem.detail.contains("nothing was stored"),
+        problem.detail.contains("no trial was stored"),
         "{}",
         problem.detail
+    );
+    assert_eq!(snapshot(&server).await, before);
+    // The stopped fit's sweeps were kept: asking again continues it rather than starting over.
+    let again = refused(
+        &server,
+        &format!("/v1/studies/{}/ask", s.id),
+        "{}",
+        503,
+        "engine-timeout",
+        None,
+    )
+    .await;
+    let owed = |detail: &str| -> usize {
+        let (before, _) = detail
+            .split_once(" chain sweeps still to run")
+            .expect(detail);
+        before.rsplit('(').next().unwrap().parse().expect(detail)
+    };
+    let (first, second) = (owed(&problem.detail), owed(&again.detail));
+    assert!(
+        second < first && first < 64 * 2000,
+        "sweeps owed: {first}, then {second}"
     );
     assert_eq!(snapshot(&server).await, before);
     alive(&server).await;

@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use crate::storage::{Db, StudyRecord};
+use crate::storage::{Db, StudyLock, StudyRecord};
 use crate::study::engine::{ChainState, EngineError};
 use crate::study::{Engine, Id};
 
@@ -128,14 +128,19 @@ impl EngineSlot {
     }
 
     /// Runs `call` on the study's engine on the blocking thread pool, stopped once it runs past
-    /// `limits.timeout` or the server shuts down. A failed call (an error, a panic or a stop)
-    /// drops the engine, so that the next call rebuilds it from stored state.
+    /// `limits.timeout` or the server shuts down, and hands `lock` back for storing the result.
+    /// A failed call drops the engine, so that the next call rebuilds it from stored state; a
+    /// stopped one first stores the chain state it advanced (releasing `lock`), so that the
+    /// next call continues the fit instead of starting it again (see
+    /// [`crate::study::engine::ChainState::unfinished`]).
     pub async fn run<R: Send + 'static>(
         &mut self,
+        db: &Db,
+        lock: StudyLock,
         study: &StudyRecord,
         limits: &EngineLimits,
         call: impl FnOnce(&mut Engine) -> Result<R, EngineError> + Send + 'static,
-    ) -> Result<EngineRun<R>, AppError> {
+    ) -> Result<(EngineRun<R>, StudyLock), AppError> {
         let mut engine = match self.engine.take() {
             Some(engine) => engine,
             None => Engine::restore(
@@ -162,15 +167,27 @@ impl EngineSlot {
         .await;
         let (engine, value, elapsed) = match joined {
             Ok((engine, Ok(value), elapsed)) => (engine, value, elapsed),
-            Ok((_, Err(EngineError::Interrupted), _)) => {
+            Ok((engine, Err(EngineError::Interrupted), _)) => {
                 self.reset();
+                let progress = engine.chain_state().filter(|c| Some(*c) != before.as_ref());
+                let kept = match progress {
+                    Some(chain) => match db.save_chain(lock, Some(chain)).await {
+                        Ok(()) => Some(chain.unfinished.iter().map(|c| c.sweeps_left).sum()),
+                        Err(e) => {
+                            tracing::warn!(study = study.id, error = %e, "a stopped fit's progress was not saved");
+                            None
+                        }
+                    },
+                    None => None,
+                };
                 if limits.shutdown.load(Ordering::Relaxed) {
                     return Err(AppError::ShuttingDown);
                 }
-                tracing::warn!(study = study.id, timeout = ?limits.timeout, "engine call timed out");
+                tracing::warn!(study = study.id, timeout = ?limits.timeout, ?kept, "engine call timed out");
                 return Err(AppError::EngineTimeout {
                     study_id: study.id,
                     timeout: limits.timeout,
+                    kept,
                 });
             }
             Ok((_, Err(e), _)) => {
@@ -186,11 +203,12 @@ impl EngineSlot {
         };
         let after = engine.chain_state().cloned();
         self.engine = Some(engine);
-        Ok(EngineRun {
+        let run = EngineRun {
             value,
             refit: if after != before { after } else { None },
             elapsed,
-        })
+        };
+        Ok((run, lock))
     }
 }
 

@@ -30,16 +30,19 @@ pub enum AppError {
     Storage(#[from] StorageError),
     #[error("the optimisation engine failed: {0}")]
     Engine(#[from] EngineError),
-    /// An engine call ran past its time limit and was stopped; nothing was stored.
+    /// An engine call ran past its time limit and was stopped; no trial was stored, but the
+    /// work it completed on the model's fit was (see `kept`).
     #[error(
-        "the engine needed more than {} s for study {study_id} and was stopped; nothing was \
-         stored. The study's settings (particles, burn_in, sweeps) or its number of \
-         observations make one engine call too long for this server's --engine-timeout",
-        timeout.as_secs_f64()
+        "the engine needed more than {} s for study {study_id} and was stopped; {}",
+        timeout.as_secs_f64(),
+        kept_detail(*kept)
     )]
     EngineTimeout {
         study_id: Id,
         timeout: std::time::Duration,
+        /// None when nothing was kept; otherwise the chain sweeps the model's fit still owes
+        /// (0: the fit is complete), stored so that the next call continues from there.
+        kept: Option<usize>,
     },
     #[error("the server is shutting down; ask again once it is back")]
     ShuttingDown,
@@ -85,4 +88,21 @@ fn summary(violations: &[Violation]) -> String {
         .map(|v| v.detail.as_str())
         .collect::<Vec<_>>()
         .join("; ")
+}
+
+/// What an engine timeout's detail says was kept of the call's work.
+fn kept_detail(kept: Option<usize>) -> String {
+    const TOO_LONG: &str = "settings (particles, burn_in, sweeps) or its number of observations \
+        make one engine call too long for this server's --engine-timeout";
+    match kept {
+        None => format!("nothing was stored. The study's {TOO_LONG}"),
+        Some(0) => {
+            "no trial was stored, but the model's fit was: asking again starts from it".to_string()
+        }
+        Some(sweeps) => format!(
+            "no trial was stored, but the hyperparameter fit's progress was ({sweeps} chain \
+             sweeps still to run): asking again continues it. If every try stops, the study's \
+             {TOO_LONG}"
+        ),
+    }
 }

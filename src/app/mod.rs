@@ -345,8 +345,8 @@ impl StudyService {
             })?;
         check_room(id, log.counts(), u64::from(count))?;
         let data = log.data(&study.settings);
-        let run = slot
-            .run(&study, &self.limits, move |engine| {
+        let (run, lock) = slot
+            .run(&self.db, lock, &study, &self.limits, move |engine| {
                 engine.suggest(&data.ask_context(), count as usize)
             })
             .await?;
@@ -522,9 +522,9 @@ impl StudyService {
             return Ok(best);
         }
         let observations = Arc::new(data.observations);
-        let run = {
+        let (run, lock) = {
             let observations = observations.clone();
-            slot.run(&study, &self.limits, move |engine| {
+            slot.run(&self.db, lock, &study, &self.limits, move |engine| {
                 engine.incumbents(&observations)
             })
             .await?
@@ -577,9 +577,9 @@ impl StudyService {
             return Err(AppError::NoObservations(id));
         }
         let units = Arc::new(units);
-        let run = {
+        let (run, lock) = {
             let units = units.clone();
-            slot.run(&study, &self.limits, move |engine| {
+            slot.run(&self.db, lock, &study, &self.limits, move |engine| {
                 engine.predict(&data.observations, &units)
             })
             .await?

@@ -12,8 +12,8 @@ use rayon::prelude::*;
 use super::gp::log_marginal_likelihood;
 use super::kernel::{Matern52, PairwiseDifferences};
 use super::maximise::{CompassSettings, NonConcaveModel, compass_search};
-use super::seeded_rng;
 use super::slice;
+use super::{seeded_rng, seeded_stream};
 
 /// Independent Gaussian priors on the log hyperparameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -121,17 +121,41 @@ pub fn never() -> bool {
     false
 }
 
-/// Advances each chain by `sweeps` slice-sampling sweeps, in parallel, and hands each chain's
-/// final state to `then` in the chain's own task, returning what it gave, chain by chain. Chain
-/// `i` draws from its own random stream derived from `seed` and `i`, so the result does not
-/// depend on scheduling. A GP fitted by `then` at the final state factorises nothing: a sweep's
-/// last likelihood evaluation is at its final state (unless a shrinkage collapsed), and it left
-/// that factorisation on the thread (see `gp::Workspace`). `stop` is asked before every sweep;
-/// once it says so, the chains are left part-way and the result is [`Interrupted`].
+/// One chain of an advance by several sweeps: its state, the sweeps it still owes, and how far
+/// its random stream has been read. A stopped advance leaves its chains part-way, and advancing
+/// them again on the same data and seed continues each stream where it stopped, so that a fit
+/// stopped any number of times ends on the bits of one that never was.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Chain {
+    pub theta: Vec<f64>,
+    pub sweeps_left: usize,
+    /// 32-bit words already read from the chain's stream (see [`advance_chains`]).
+    pub stream_position: u64,
+}
+
+impl Chain {
+    /// A chain at `theta` that owes `sweeps` sweeps on a stream read from its start.
+    pub fn new(theta: Vec<f64>, sweeps: usize) -> Self {
+        Self {
+            theta,
+            sweeps_left: sweeps,
+            stream_position: 0,
+        }
+    }
+}
+
+/// Runs the sweeps each chain owes, chains in parallel, and hands each chain's final state to
+/// `then` in the chain's own task, returning what it gave, chain by chain. Chain `i` draws from
+/// its own random stream, derived from `seed` and `i` and read from its `stream_position`, so
+/// the result does not depend on scheduling, nor on how often the advance was stopped and
+/// resumed. A GP fitted by `then` at the final state factorises nothing: a sweep's last
+/// likelihood evaluation is at its final state (unless a shrinkage collapsed), and it left that
+/// factorisation on the thread (see `gp::Workspace`). `stop` is asked before every sweep; once
+/// it says so, each chain keeps the sweeps it completed (state, sweeps left, stream position)
+/// and the result is [`Interrupted`].
 pub fn advance_chains<T: Send>(
     posterior: &Posterior<'_>,
-    chains: &mut [Vec<f64>],
-    sweeps: usize,
+    chains: &mut [Chain],
     settings: SliceSettings,
     seed: u64,
     stop: &(dyn Fn() -> bool + Sync),
@@ -140,25 +164,31 @@ pub fn advance_chains<T: Send>(
     let finished: Vec<Option<T>> = chains
         .par_iter_mut()
         .enumerate()
-        .map(|(i, theta)| {
-            let mut rng = seeded_rng(&[seed, i as u64]);
-            let widths = vec![settings.width; theta.len()];
+        .map(|(i, chain)| {
             let log_density = |t: &[f64]| posterior.log_density(t);
-            let mut logp = log_density(theta);
-            for _ in 0..sweeps {
-                if stop() {
-                    return None;
+            if chain.sweeps_left > 0 {
+                let mut rng = seeded_stream(&[seed, i as u64]);
+                rng.set_word_pos(u128::from(chain.stream_position));
+                let widths = vec![settings.width; chain.theta.len()];
+                let mut logp = log_density(&chain.theta);
+                while chain.sweeps_left > 0 {
+                    if stop() {
+                        break;
+                    }
+                    logp = slice::sweep(
+                        &mut chain.theta,
+                        logp,
+                        &log_density,
+                        &widths,
+                        settings.max_steps,
+                        &mut rng,
+                    );
+                    chain.sweeps_left -= 1;
                 }
-                logp = slice::sweep(
-                    theta,
-                    logp,
-                    &log_density,
-                    &widths,
-                    settings.max_steps,
-                    &mut rng,
-                );
+                // A stream read past 2^64 words (2^58 sweeps at the least) is not a concern.
+                chain.stream_position = rng.get_word_pos() as u64;
             }
-            Some(then(theta))
+            (chain.sweeps_left == 0).then(|| then(&chain.theta))
         })
         .collect();
     finished
@@ -277,6 +307,97 @@ mod tests {
         (to_matrix(&pts, 2), y)
     }
 
+    /// `sweeps` sweeps of a chain at each of `thetas`, its stream read from the start.
+    fn sweep_all(posterior: &Posterior<'_>, thetas: &mut [Vec<f64>], sweeps: usize, seed: u64) {
+        let mut chains: Vec<Chain> = thetas
+            .iter()
+            .map(|t| Chain::new(t.clone(), sweeps))
+            .collect();
+        advance_chains(
+            posterior,
+            &mut chains,
+            SliceSettings::default(),
+            seed,
+            &never,
+            |_| (),
+        )
+        .unwrap();
+        for (theta, chain) in thetas.iter_mut().zip(chains) {
+            *theta = chain.theta;
+        }
+    }
+
+    /// Stopped after every few of its checks (a different number each time, the chains run
+    /// on two threads) and advanced again until it finishes, an advance ends on the bits of
+    /// one never stopped; every stop keeps the sweeps done, and a stop at the first check of
+    /// every chain changes nothing.
+    #[test]
+    fn a_stopped_advance_resumes_to_the_bits_of_an_unstopped_one() {
+        use std::sync::atomic::{AtomicUsize, Ordering};
+        let (x, y) = data(25);
+        let diffs = PairwiseDifferences::new(x.as_ref());
+        let posterior = posterior(&diffs, &y);
+        let fresh = || vec![Chain::new(posterior.prior.centre(2), 12); 4];
+        let fit = |t: &[f64]| posterior.log_density(t);
+        let mut unstopped = fresh();
+        let expected = advance_chains(
+            &posterior,
+            &mut unstopped,
+            SliceSettings::default(),
+            3,
+            &never,
+            fit,
+        )
+        .unwrap();
+
+        let mut chains = fresh();
+        let always = || true;
+        assert_eq!(
+            advance_chains(
+                &posterior,
+                &mut chains,
+                SliceSettings::default(),
+                3,
+                &always,
+                fit
+            ),
+            Err(Interrupted)
+        );
+        assert_eq!(chains, fresh());
+
+        let mut stops = 0;
+        let result = loop {
+            let checks = AtomicUsize::new(0);
+            let allowed = 1 + (stops * 5) % 7;
+            let stop = || checks.fetch_add(1, Ordering::Relaxed) >= allowed;
+            let owed: usize = chains.iter().map(|c| c.sweeps_left).sum();
+            let result = advance_chains(
+                &posterior,
+                &mut chains,
+                SliceSettings::default(),
+                3,
+                &stop,
+                fit,
+            );
+            let done = owed - chains.iter().map(|c| c.sweeps_left).sum::<usize>();
+            assert!(
+                done >= allowed.min(owed),
+                "{done} sweeps done of {allowed} allowed"
+            );
+            match result {
+                Ok(values) => break values,
+                Err(Interrupted) => stops += 1,
+            }
+        };
+        assert!(stops >= 5, "stopped only {stops} times");
+        assert_eq!(chains, unstopped);
+        let bits = |v: &[f64]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&result), bits(&expected));
+        for (c, u) in chains.iter().zip(&unstopped) {
+            assert_eq!(bits(&c.theta), bits(&u.theta));
+        }
+    }
+
     fn moments(samples: &[Vec<f64>]) -> Vec<(f64, f64)> {
         let n = samples.len() as f64;
         (0..samples[0].len())
@@ -317,28 +438,10 @@ mod tests {
         let map = maximum_a_posteriori(&posterior, &start, MapSearch::COLD, 5, &never).unwrap();
         let map_logp = posterior.log_density(&map);
         let mut chains = vec![start; 10];
-        advance_chains(
-            &posterior,
-            &mut chains,
-            50,
-            SliceSettings::default(),
-            6,
-            &never,
-            |_| (),
-        )
-        .unwrap();
+        sweep_all(&posterior, &mut chains, 50, 6);
         let mut logps = Vec::new();
         for s in 0..50 {
-            advance_chains(
-                &posterior,
-                &mut chains,
-                1,
-                SliceSettings::default(),
-                60 + s,
-                &never,
-                |_| (),
-            )
-            .unwrap();
+            sweep_all(&posterior, &mut chains, 1, 60 + s);
             logps.extend(chains.iter().map(|t| posterior.log_density(t)));
         }
         logps.sort_by(f64::total_cmp);
@@ -495,27 +598,9 @@ mod tests {
         // Long fresh run: 10 chains x 400 sweeps, the first 100 of each discarded.
         let mut long = Vec::new();
         let mut chains = vec![prior.centre(2); 10];
-        advance_chains(
-            &posterior,
-            &mut chains,
-            100,
-            SliceSettings::default(),
-            1,
-            &never,
-            |_| (),
-        )
-        .unwrap();
+        sweep_all(&posterior, &mut chains, 100, 1);
         for s in 0..300 {
-            advance_chains(
-                &posterior,
-                &mut chains,
-                1,
-                SliceSettings::default(),
-                100 + s,
-                &never,
-                |_| (),
-            )
-            .unwrap();
+            sweep_all(&posterior, &mut chains, 1, 100 + s);
             long.extend(chains.iter().cloned());
         }
 
@@ -530,16 +615,7 @@ mod tests {
                 prior,
             };
             let sweeps = if n == 20 { 100 } else { 1 };
-            advance_chains(
-                &p,
-                &mut warm,
-                sweeps,
-                SliceSettings::default(),
-                n as u64,
-                &never,
-                |_| (),
-            )
-            .unwrap();
+            sweep_all(&p, &mut warm, sweeps, n as u64);
         }
 
         // 100 nearly independent warm draws: the standard error of their mean is sd / 10, so a

@@ -579,14 +579,11 @@ pub fn refine(
         max_rounds: settings.max_rounds,
         non_concave: NonConcaveModel::Skip,
     };
-    let refined = compass_search(f, excluded, starts, &lower, &upper, &compass);
-    Some(
-        refined
-            .into_iter()
-            .fold((Vec::new(), f64::NEG_INFINITY), |best, (x, v)| {
-                if v > best.1 { (x, v) } else { best }
-            }),
-    )
+    // The best refined start, the first of equals; a point even if every value is minus
+    // infinity (as when a stop cut the stage short).
+    compass_search(f, excluded, starts, &lower, &upper, &compass)
+        .into_iter()
+        .reduce(|best, (x, v)| if v > best.1 { (x, v) } else { best })
 }
 
 #[cfg(test)]
@@ -794,6 +791,22 @@ mod tests {
         assert!(
             asked_in_all < 40 * 400 / 2,
             "{asked_in_all} of 16,000 settled"
+        );
+    }
+
+    /// Where every value is minus infinity (a stop cut the stage short), the local stage still
+    /// returns a point of the cube, one of its starts, not an empty one.
+    #[test]
+    fn refine_returns_a_start_when_every_value_is_minus_infinity() {
+        let mut f = |batch: &[Vec<f64>]| vec![f64::NEG_INFINITY; batch.len()];
+        let mut stage = GlobalStage::new(2);
+        stage.extend(latin_hypercube(20, 2, &mut seeded_rng(&[3])), &mut f);
+        let settings = MaximiserSettings::default();
+        let (x, v) = refine(&mut f, &stage, 2, &settings, &|_| false).unwrap();
+        assert_eq!(v, f64::NEG_INFINITY);
+        assert!(
+            (0..stage.len()).any(|i| stage.point(i) == x.as_slice()),
+            "{x:?} is not a start"
         );
     }
 

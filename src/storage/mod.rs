@@ -271,7 +271,7 @@ fn to_json<T: serde::Serialize>(value: &T) -> String {
 
 #[cfg(test)]
 mod golden {
-    use crate::study::engine::ChainState;
+    use crate::study::engine::{ChainProgress, ChainState};
     use crate::study::{EngineSettings, Strategy};
 
     /// The settings JSON the `studies.settings` column holds for today's defaults. A change to
@@ -284,6 +284,9 @@ mod golden {
     /// hyperparameters, exact to the bit (serde_json's float_roundtrip).
     const CHAIN: &str =
         r#"{"observations":12,"particles":[[-1.2039728043259361,0.1,-0.30000000000000004]]}"#;
+
+    /// A chain a stop left part-way through its fit: what each particle's chain still owes.
+    const UNFINISHED: &str = r#"{"observations":12,"particles":[[-1.2039728043259361,0.1,-0.30000000000000004]],"unfinished":[{"sweeps_left":40,"stream_position":18446744073709551615}]}"#;
 
     #[test]
     fn stored_settings_json_is_pinned() {
@@ -306,8 +309,21 @@ mod golden {
         let chain = ChainState {
             observations: 12,
             particles: vec![vec![0.3f64.ln(), 0.1, 0.1 - 0.4]],
+            unfinished: Vec::new(),
         };
         assert_eq!(super::to_json(&chain), CHAIN);
+        let stopped = ChainState {
+            unfinished: vec![ChainProgress {
+                sweeps_left: 40,
+                stream_position: u64::MAX,
+            }],
+            ..chain.clone()
+        };
+        assert_eq!(super::to_json(&stopped), UNFINISHED);
+        assert_eq!(
+            super::from_json::<ChainState>(UNFINISHED, "chain").unwrap(),
+            stopped
+        );
         let read: ChainState = super::from_json(CHAIN, "chain").unwrap();
         assert!(
             read.particles[0]

@@ -17,7 +17,7 @@ use crate::math::acquisition::SigmaPoints;
 use crate::math::design::latin_hypercube;
 use crate::math::gp::GaussianProcess;
 use crate::math::hyperparameters::{
-    Interrupted, MapSearch, Posterior, Prior, SliceSettings, advance_chains, kernel_of,
+    Chain, Interrupted, MapSearch, Posterior, Prior, SliceSettings, advance_chains, kernel_of,
     maximum_a_posteriori,
 };
 use crate::math::kernel::PairwiseDifferences;
@@ -154,10 +154,23 @@ pub struct Prediction {
 /// so that a restarted server continues a study exactly where it stopped.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ChainState {
-    /// Number of observations of the last fit.
+    /// Number of observations of the last fit, or of the fit under way (see `unfinished`).
     pub observations: usize,
-    /// The particles of the last fit, each the log hyperparameters in sampler order.
+    /// The particles, each the log hyperparameters in sampler order.
     pub particles: Vec<Vec<f64>>,
+    /// Empty when the fit at `observations` is complete. A call stopped part-way through a fit
+    /// (its time ran out) keeps the sweeps it did: then, particle by particle, what its chain
+    /// still owes that fit, so that the next call continues it.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub unfinished: Vec<ChainProgress>,
+}
+
+/// What one particle's chain still owes an unfinished fit (see [`ChainState::unfinished`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ChainProgress {
+    pub sweeps_left: usize,
+    /// 32-bit words its random stream has given so far.
+    pub stream_position: u64,
 }
 
 /// Why an engine call failed.
@@ -183,7 +196,8 @@ impl From<Interrupted> for EngineError {
 }
 
 /// Asked between the steps of a long engine call; once it answers true the call stops and
-/// fails with [`EngineError::Interrupted`], leaving the engine as it was before the call.
+/// fails with [`EngineError::Interrupted`], keeping in the engine the work it completed (the
+/// chain state to persist, see [`ChainState::unfinished`]), and nothing else.
 pub type Stop = Arc<dyn Fn() -> bool + Send + Sync>;
 
 /// Seed-stream tags, so that each use of randomness draws from its own stream.
@@ -316,7 +330,8 @@ impl Engine {
         &self.design
     }
 
-    /// The chain state to persist after a call that refitted the model.
+    /// The chain state to persist after a call that refitted the model, or that a stop failed
+    /// part-way through a fit.
     pub fn chain_state(&self) -> Option<&ChainState> {
         self.chain.as_ref()
     }
@@ -326,24 +341,10 @@ impl Engine {
     /// or for the first point after the stagnation guard fired). Pending points, and the
     /// earlier points of this batch, enter the model as fantasies at the mixture mean ("kriging
     /// believer"); no model-based or random point comes closer than the study's separation to
-    /// them or to an observed point.
+    /// them or to an observed point. A call that a stop fails keeps the work it completed (the
+    /// chains' sweeps, the fitted model), so that the same call again continues it and gives
+    /// the bits an unstopped call gives.
     pub fn suggest(
-        &mut self,
-        context: &AskContext<'_>,
-        count: usize,
-    ) -> Result<Vec<Suggestion>, EngineError> {
-        // A call that fails after its fit advanced the chain leaves the chain as it was (and
-        // drops the model fitted from the advanced one), as a call stopped during the fit does.
-        let chain = self.chain.clone();
-        let suggestions = self.suggest_batch(context, count);
-        if suggestions.is_err() && self.chain != chain {
-            self.chain = chain;
-            self.fitted = None;
-        }
-        suggestions
-    }
-
-    fn suggest_batch(
         &mut self,
         context: &AskContext<'_>,
         count: usize,
@@ -671,9 +672,11 @@ impl Engine {
     }
 
     /// The hyperparameter particles for the data of `posterior`, advancing the saved chain
-    /// when the data grew since it was last advanced, and the mixture of their GPs. An advanced
-    /// chain's GP is fitted in the chain's own task, where its last factorisation is at hand
-    /// (see [`advance_chains`]); the others, in parallel afterwards.
+    /// when the data grew since it was last advanced (or finishing a fit a stop left
+    /// unfinished), and the mixture of their GPs. An advanced chain's GP is fitted in the
+    /// chain's own task, where its last factorisation is at hand (see [`advance_chains`]); the
+    /// others, in parallel afterwards. A stop during the sweeps keeps those done in the chain
+    /// state (see [`ChainState::unfinished`]) and fails the call.
     fn hyperparameters(
         &mut self,
         posterior: &Posterior<'_>,
@@ -684,10 +687,11 @@ impl Engine {
         let seed = mix_seed(&[self.settings.seed, STREAM_CHAIN, n as u64]);
         let start = posterior.prior.centre(self.dims);
         let usable = |c: &ChainState, m: usize| {
-            c.particles.len() == m && c.particles.iter().all(|t| t.len() == self.dims + 1)
+            c.particles.len() == m
+                && c.particles.iter().all(|t| t.len() == self.dims + 1)
+                && (c.unfinished.is_empty() || c.unfinished.len() == m)
         };
-        // Some for chains advanced here, whose GPs come fitted.
-        let (thetas, fitted) = match &self.settings.hyperparameters {
+        let (thetas, advanced) = match &self.settings.hyperparameters {
             Hyperparameters::Fixed {
                 length_scales,
                 signal_variance,
@@ -703,51 +707,107 @@ impl Engine {
                 burn_in,
                 sweeps,
             } => {
-                let (mut chains, sweeps) = match &self.chain {
-                    Some(c) if usable(c, *particles) && c.observations == n => {
-                        (c.particles.clone(), 0)
-                    }
-                    Some(c) if usable(c, *particles) => (c.particles.clone(), *sweeps),
-                    _ => (vec![start; *particles], *burn_in),
+                let mut chains = match &self.chain {
+                    Some(c) if usable(c, *particles) => resumed_chains(c, n, *sweeps),
+                    _ => vec![Chain::new(start, *burn_in); *particles],
                 };
-                let fitted = (sweeps > 0)
-                    .then(|| {
-                        advance_chains(
-                            posterior,
-                            &mut chains,
-                            sweeps,
-                            SliceSettings::default(),
-                            seed,
-                            &*stop,
-                            |theta| conditioned.fit(theta),
-                        )
-                    })
-                    .transpose()?;
-                (chains, fitted)
-            }
-            Hyperparameters::Map => match &self.chain {
-                Some(c) if usable(c, 1) && c.observations == n => (c.particles.clone(), None),
-                other => {
-                    let (from, search) = other
-                        .as_ref()
-                        .filter(|c| usable(c, 1))
-                        .map_or((start, MapSearch::COLD), |c| {
-                            (c.particles[0].clone(), MapSearch::WARM)
-                        });
-                    let theta = maximum_a_posteriori(posterior, &from, search, seed, &*stop)?;
-                    (vec![theta], None)
+                let owed: Vec<usize> = chains.iter().map(|c| c.sweeps_left).collect();
+                // A stop before any sweep leaves the chain state as it was.
+                let advanced = chains.iter().any(|c| c.sweeps_left > 0).then(|| {
+                    advance_chains(
+                        posterior,
+                        &mut chains,
+                        SliceSettings::default(),
+                        seed,
+                        &*stop,
+                        |theta| conditioned.fit(theta),
+                    )
+                });
+                let progressed = chains.iter().zip(&owed).any(|(c, &o)| c.sweeps_left < o);
+                if let Some(Err(stopped)) = advanced
+                    && !progressed
+                {
+                    return Err(stopped.into());
                 }
-            },
+                self.chain = Some(ChainState::of(n, chains));
+                let thetas = self.chain.as_ref().map(|c| c.particles.clone());
+                (thetas.unwrap_or_default(), advanced.transpose()?)
+            }
+            Hyperparameters::Map => {
+                let thetas = match &self.chain {
+                    Some(c) if usable(c, 1) && c.observations == n => c.particles.clone(),
+                    other => {
+                        let (from, search) = other
+                            .as_ref()
+                            .filter(|c| usable(c, 1))
+                            .map_or((start, MapSearch::COLD), |c| {
+                                (c.particles[0].clone(), MapSearch::WARM)
+                            });
+                        vec![maximum_a_posteriori(
+                            posterior, &from, search, seed, &*stop,
+                        )?]
+                    }
+                };
+                self.chain = Some(ChainState {
+                    observations: n,
+                    particles: thetas.clone(),
+                    unfinished: Vec::new(),
+                });
+                (thetas, None)
+            }
         };
-        self.chain = Some(ChainState {
-            observations: n,
-            particles: thetas.clone(),
-        });
-        let mixture = match fitted {
+        let mixture = match advanced {
             Some(particles) => Conditioned::mixture(particles)?,
             None => conditioned.mixture_of(&thetas)?,
         };
         Ok((thetas, mixture))
+    }
+}
+
+/// The chains that continue `saved` on `n` observations: a fit at this n where a stop left it
+/// (each chain's sweeps and stream position as saved; none owed when it was complete), or,
+/// after new data, each chain from its saved state owing the update's `sweeps` (or more, if
+/// it still owed more to an unfinished fit) on a fresh stream.
+fn resumed_chains(saved: &ChainState, n: usize, sweeps: usize) -> Vec<Chain> {
+    saved
+        .particles
+        .iter()
+        .enumerate()
+        .map(|(i, theta)| {
+            let owed = saved.unfinished.get(i);
+            let left = owed.map_or(0, |o| o.sweeps_left);
+            if saved.observations == n {
+                Chain {
+                    theta: theta.clone(),
+                    sweeps_left: left,
+                    stream_position: owed.map_or(0, |o| o.stream_position),
+                }
+            } else {
+                Chain::new(theta.clone(), left.max(sweeps))
+            }
+        })
+        .collect()
+}
+
+impl ChainState {
+    /// The state of `chains` advanced (or part-way) on `n` observations.
+    fn of(n: usize, chains: Vec<Chain>) -> Self {
+        let unfinished = if chains.iter().all(|c| c.sweeps_left == 0) {
+            Vec::new()
+        } else {
+            chains
+                .iter()
+                .map(|c| ChainProgress {
+                    sweeps_left: c.sweeps_left,
+                    stream_position: c.stream_position,
+                })
+                .collect()
+        };
+        Self {
+            observations: n,
+            particles: chains.into_iter().map(|c| c.theta).collect(),
+            unfinished,
+        }
     }
 }
 
