@@ -263,22 +263,17 @@ fn a_stopped_call_fails_and_the_next_gives_what_an_unstopped_one_gives() {
 /// study that imported many observations before its first model-based ask) does not make the
 /// study start the fit again each time: each call keeps its sweeps in the chain state, the
 /// sweeps still owed fall from call to call, and the call that finishes suggests what one
-/// unstopped call suggests.
+/// unstopped call suggests, from the same chain state; and a stopped fit that new data
+/// overtake is dropped, so that a study's suggestions never depend on when a stop came.
 #[test]
 fn a_burn_in_stopped_again_and_again_ends_where_an_unstopped_one_does() {
     use ubo::study::engine::EngineError;
     let data = observations(12);
     let context = AskContext::new(12, &data, &[]);
     let s = settings(8);
-    let expected = Engine::new(2, s.clone())
-        .unwrap()
-        .suggest(&context, 1)
-        .unwrap();
-    let owed = |chain: &Option<ChainState>| -> usize {
-        chain.as_ref().map_or(usize::MAX, |c| {
-            c.unfinished.iter().map(|p| p.sweeps_left).sum()
-        })
-    };
+    let mut unstopped = Engine::new(2, s.clone()).unwrap();
+    let expected = unstopped.suggest(&context, 1).unwrap();
+    let owed = |chain: &Option<ChainState>| chain.as_ref().map_or(usize::MAX, |c| c.sweeps_owed());
     let mut saved: Option<ChainState> = None;
     let mut stops = 0;
     let suggested = loop {
@@ -287,7 +282,10 @@ fn a_burn_in_stopped_again_and_again_ends_where_an_unstopped_one_does() {
         let result = engine.suggest(&context, 1);
         let chain = engine.chain_state().cloned();
         match result {
-            Ok(suggested) => break suggested,
+            Ok(suggested) => {
+                assert_eq!(engine.chain_state(), unstopped.chain_state());
+                break suggested;
+            }
             Err(EngineError::Interrupted) => {
                 assert!(owed(&chain) < owed(&saved), "stop {stops}: no progress");
                 stops += 1;
@@ -299,6 +297,22 @@ fn a_burn_in_stopped_again_and_again_ends_where_an_unstopped_one_does() {
     // 10 chains x 100 burn-in sweeps, at most 150 of them a call (a sweep per check).
     assert!(stops >= 6, "stopped {stops} times");
     assert_eq!(suggested, expected);
+
+    // A stopped fit that new data overtake is dropped: the call on 13 observations suggests
+    // what it would have without the stop.
+    let more = observations(13);
+    let grown = AskContext::new(13, &more, &[]);
+    let mut stopped = Engine::new(2, s.clone()).unwrap();
+    stopped.set_stop(stopping_at(150));
+    assert!(stopped.suggest(&context, 1).is_err());
+    assert!(stopped.chain_state().unwrap().sweeps_owed() > 0);
+    let mut after = Engine::restore(2, s.clone(), stopped.chain_state().cloned()).unwrap();
+    let mut never_stopped = Engine::new(2, s.clone()).unwrap();
+    assert_eq!(
+        after.suggest(&grown, 1).unwrap(),
+        never_stopped.suggest(&grown, 1).unwrap()
+    );
+    assert_eq!(after.chain_state(), never_stopped.chain_state());
 }
 
 /// A stop that answers true from its `k`-th check on (counting from 0).

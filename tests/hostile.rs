@@ -598,8 +598,11 @@ async fn long_engine_calls_stop_at_their_limit_and_at_sigterm(backend: Backend) 
         before.rsplit('(').next().unwrap().parse().expect(detail)
     };
     let (first, second) = (owed(&problem.detail), owed(&again.detail));
+    // A restart would owe about as much again; continuing owes less by about the first
+    // call's sweeps (a third of them as a margin for the second call's set-up).
+    let total = 64 * 2000;
     assert!(
-        second < first && first < 64 * 2000,
+        first < total && second + (total - first) / 3 <= first,
         "sweeps owed: {first}, then {second}"
     );
     assert_eq!(snapshot(&server).await, before);

@@ -128,11 +128,12 @@ impl EngineSlot {
     }
 
     /// Runs `call` on the study's engine on the blocking thread pool, stopped once it runs past
-    /// `limits.timeout` or the server shuts down, and hands `lock` back for storing the result.
-    /// A failed call drops the engine, so that the next call rebuilds it from stored state; a
-    /// stopped one first stores the chain state it advanced (releasing `lock`), so that the
-    /// next call continues the fit instead of starting it again (see
-    /// [`crate::study::engine::ChainState::unfinished`]).
+    /// `limits.timeout`, the server shuts down or the request is dropped, and hands `lock` back
+    /// for storing the result. A failed call drops the engine, so that the next call rebuilds
+    /// it from stored state; one that a time limit or a shutdown stopped first stores the chain
+    /// state it advanced (releasing `lock`), so that the next call continues the fit instead of
+    /// starting it again (see [`crate::study::engine::ChainState::unfinished`]). A dropped
+    /// request's progress is lost.
     pub async fn run<R: Send + 'static>(
         &mut self,
         db: &Db,
@@ -155,8 +156,14 @@ impl EngineSlot {
         };
         let deadline = Instant::now() + limits.timeout;
         let shutdown = limits.shutdown.clone();
+        // A request dropped while its engine call runs (the client went away, or the request's
+        // own time limit) stops the call too, rather than leaving it to run without an owner.
+        let abandoned = Abandoned::default();
+        let dropped = abandoned.0.clone();
         engine.set_stop(Arc::new(move || {
-            shutdown.load(Ordering::Relaxed) || Instant::now() >= deadline
+            shutdown.load(Ordering::Relaxed)
+                || dropped.load(Ordering::Relaxed)
+                || Instant::now() >= deadline
         }));
         let before = engine.chain_state().cloned();
         let joined = tokio::task::spawn_blocking(move || {
@@ -172,7 +179,7 @@ impl EngineSlot {
                 let progress = engine.chain_state().filter(|c| Some(*c) != before.as_ref());
                 let kept = match progress {
                     Some(chain) => match db.save_chain(lock, Some(chain)).await {
-                        Ok(()) => Some(chain.unfinished.iter().map(|c| c.sweeps_left).sum()),
+                        Ok(()) => Some(chain.sweeps_owed()),
                         Err(e) => {
                             tracing::warn!(study = study.id, error = %e, "a stopped fit's progress was not saved");
                             None
@@ -209,6 +216,16 @@ impl EngineSlot {
             elapsed,
         };
         Ok((run, lock))
+    }
+}
+
+/// Set when dropped: an engine call whose request went away asks it at its next step.
+#[derive(Default)]
+struct Abandoned(Arc<AtomicBool>);
+
+impl Drop for Abandoned {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Relaxed);
     }
 }
 

@@ -96,13 +96,14 @@ fn kept_detail(kept: Option<usize>) -> String {
         make one engine call too long for this server's --engine-timeout";
     match kept {
         None => format!("nothing was stored. The study's {TOO_LONG}"),
-        Some(0) => {
-            "no trial was stored, but the model's fit was: asking again starts from it".to_string()
-        }
+        Some(0) => format!(
+            "no trial was stored, but the model's fit was: the same request again starts from \
+             it. If it stops again, the study's {TOO_LONG}"
+        ),
         Some(sweeps) => format!(
             "no trial was stored, but the hyperparameter fit's progress was ({sweeps} chain \
-             sweeps still to run): asking again continues it. If every try stops, the study's \
-             {TOO_LONG}"
+             sweeps still to run): the same request again continues it. If every try stops, \
+             the study's {TOO_LONG}"
         ),
     }
 }

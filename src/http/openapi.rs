@@ -146,8 +146,8 @@ fn add_problems(operation: &mut Operation, has_path_params: bool, guarded: bool)
         statuses.push((
             "503",
             "The engine ran past --engine-timeout (engine-timeout) or the server is shutting \
-             down (shutting-down); no trial was stored, but the model fit's completed work \
-             was: retry, and the call continues from it",
+             down (shutting-down); no trial was stored (a model fit's completed sweeps may \
+             have been: the detail says), retry",
         ));
     }
     statuses.push(("500", "Storage or engine failure"));

@@ -148,11 +148,11 @@ impl Chain {
 /// `then` in the chain's own task, returning what it gave, chain by chain. Chain `i` draws from
 /// its own random stream, derived from `seed` and `i` and read from its `stream_position`, so
 /// the result does not depend on scheduling, nor on how often the advance was stopped and
-/// resumed. A GP fitted by `then` at the final state factorises nothing: a sweep's last
-/// likelihood evaluation is at its final state (unless a shrinkage collapsed), and it left that
-/// factorisation on the thread (see `gp::Workspace`). `stop` is asked before every sweep; once
-/// it says so, each chain keeps the sweeps it completed (state, sweeps left, stream position)
-/// and the result is [`Interrupted`].
+/// resumed. A GP fitted by `then` at the final state of a chain that swept in this call
+/// factorises nothing: a sweep's last likelihood evaluation is at its final state (unless a
+/// shrinkage collapsed), and it left that factorisation on the thread (see `gp::Workspace`).
+/// `stop` is asked before every sweep; once it says so, each chain keeps the sweeps it
+/// completed (state, sweeps left, stream position) and the result is [`Interrupted`].
 pub fn advance_chains<T: Send>(
     posterior: &Posterior<'_>,
     chains: &mut [Chain],
@@ -166,15 +166,12 @@ pub fn advance_chains<T: Send>(
         .enumerate()
         .map(|(i, chain)| {
             let log_density = |t: &[f64]| posterior.log_density(t);
-            if chain.sweeps_left > 0 {
+            if chain.sweeps_left > 0 && !stop() {
                 let mut rng = seeded_stream(&[seed, i as u64]);
                 rng.set_word_pos(u128::from(chain.stream_position));
                 let widths = vec![settings.width; chain.theta.len()];
                 let mut logp = log_density(&chain.theta);
-                while chain.sweeps_left > 0 {
-                    if stop() {
-                        break;
-                    }
+                loop {
                     logp = slice::sweep(
                         &mut chain.theta,
                         logp,
@@ -184,9 +181,12 @@ pub fn advance_chains<T: Send>(
                         &mut rng,
                     );
                     chain.sweeps_left -= 1;
+                    if chain.sweeps_left == 0 || stop() {
+                        break;
+                    }
                 }
-                // A stream read past 2^64 words (2^58 sweeps at the least) is not a concern.
-                chain.stream_position = rng.get_word_pos() as u64;
+                chain.stream_position = u64::try_from(rng.get_word_pos())
+                    .expect("a chain reads fewer than 2^64 words (2^58 sweeps at the least)");
             }
             (chain.sweeps_left == 0).then(|| then(&chain.theta))
         })
@@ -328,7 +328,7 @@ mod tests {
     }
 
     /// Stopped after every few of its checks (a different number each time, the chains run
-    /// on two threads) and advanced again until it finishes, an advance ends on the bits of
+    /// on rayon's threads) and advanced again until it finishes, an advance ends on the bits of
     /// one never stopped; every stop keeps the sweeps done, and a stop at the first check of
     /// every chain changes nothing.
     #[test]

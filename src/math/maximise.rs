@@ -583,7 +583,13 @@ pub fn refine(
     // infinity (as when a stop cut the stage short).
     compass_search(f, excluded, starts, &lower, &upper, &compass)
         .into_iter()
-        .reduce(|best, (x, v)| if v > best.1 { (x, v) } else { best })
+        .reduce(|best, (x, v)| {
+            if v > best.1 || best.1.is_nan() {
+                (x, v)
+            } else {
+                best
+            }
+        })
 }
 
 #[cfg(test)]

@@ -271,7 +271,7 @@ fn to_json<T: serde::Serialize>(value: &T) -> String {
 
 #[cfg(test)]
 mod golden {
-    use crate::study::engine::{ChainProgress, ChainState};
+    use crate::study::engine::{ChainProgress, ChainState, UnfinishedFit};
     use crate::study::{EngineSettings, Strategy};
 
     /// The settings JSON the `studies.settings` column holds for today's defaults. A change to
@@ -285,8 +285,9 @@ mod golden {
     const CHAIN: &str =
         r#"{"observations":12,"particles":[[-1.2039728043259361,0.1,-0.30000000000000004]]}"#;
 
-    /// A chain a stop left part-way through its fit: what each particle's chain still owes.
-    const UNFINISHED: &str = r#"{"observations":12,"particles":[[-1.2039728043259361,0.1,-0.30000000000000004]],"unfinished":[{"sweeps_left":40,"stream_position":18446744073709551615}]}"#;
+    /// The same with a fit on 13 observations that a stop left part-way: each particle's chain
+    /// as it was left (a server that does not know `unfinished` reads the complete fit).
+    const UNFINISHED: &str = r#"{"observations":12,"particles":[[-1.2039728043259361,0.1,-0.30000000000000004]],"unfinished":{"observations":13,"chains":[{"theta":[0.5,-0.25,2.0],"sweeps_left":40,"stream_position":18446744073709551615}]}}"#;
 
     #[test]
     fn stored_settings_json_is_pinned() {
@@ -309,14 +310,18 @@ mod golden {
         let chain = ChainState {
             observations: 12,
             particles: vec![vec![0.3f64.ln(), 0.1, 0.1 - 0.4]],
-            unfinished: Vec::new(),
+            unfinished: None,
         };
         assert_eq!(super::to_json(&chain), CHAIN);
         let stopped = ChainState {
-            unfinished: vec![ChainProgress {
-                sweeps_left: 40,
-                stream_position: u64::MAX,
-            }],
+            unfinished: Some(UnfinishedFit {
+                observations: 13,
+                chains: vec![ChainProgress {
+                    theta: vec![0.5, -0.25, 2.0],
+                    sweeps_left: 40,
+                    stream_position: u64::MAX,
+                }],
+            }),
             ..chain.clone()
         };
         assert_eq!(super::to_json(&stopped), UNFINISHED);

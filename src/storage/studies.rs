@@ -215,8 +215,8 @@ impl Db {
         Ok(deleted > 0)
     }
 
-    /// Saves the hyperparameter chain of a study after a fit, when it changed, and releases
-    /// the study's lock.
+    /// Saves the hyperparameter chain of a study after a fit (or a fit a stop left part-way),
+    /// when it changed, and releases the study's lock.
     pub async fn save_chain(&self, lock: StudyLock, chain: Option<&ChainState>) -> Result<()> {
         let Some(chain) = chain else {
             return Ok(());

@@ -152,25 +152,46 @@ pub struct Prediction {
 
 /// The persistent part of the hyperparameter sampler: the chain's last state. Storage keeps it
 /// so that a restarted server continues a study exactly where it stopped.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct ChainState {
-    /// Number of observations of the last fit, or of the fit under way (see `unfinished`).
+    /// Number of observations of the last complete fit.
     pub observations: usize,
-    /// The particles, each the log hyperparameters in sampler order.
+    /// The particles of the last complete fit, each the log hyperparameters in sampler order
+    /// (none before the first fit is complete).
     pub particles: Vec<Vec<f64>>,
-    /// Empty when the fit at `observations` is complete. A call stopped part-way through a fit
-    /// (its time ran out) keeps the sweeps it did: then, particle by particle, what its chain
-    /// still owes that fit, so that the next call continues it.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub unfinished: Vec<ChainProgress>,
+    /// A fit that a stop (the server's time limit) left part-way: the next call on the same
+    /// observations continues it; a call on other observations drops it and starts from the
+    /// last complete fit, so that what a study suggests never depends on when a stop came.
+    /// (A server that does not know this field sees the last complete fit, or none.)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub unfinished: Option<UnfinishedFit>,
 }
 
-/// What one particle's chain still owes an unfinished fit (see [`ChainState::unfinished`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+/// A fit stopped part-way (see [`ChainState::unfinished`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct UnfinishedFit {
+    /// Number of observations the fit is on.
+    pub observations: usize,
+    /// Each particle's chain as the stop left it.
+    pub chains: Vec<ChainProgress>,
+}
+
+/// One particle's chain in an unfinished fit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ChainProgress {
+    pub theta: Vec<f64>,
     pub sweeps_left: usize,
     /// 32-bit words its random stream has given so far.
     pub stream_position: u64,
+}
+
+impl ChainState {
+    /// The chain sweeps an unfinished fit still owes (0 when there is none).
+    pub fn sweeps_owed(&self) -> usize {
+        self.unfinished
+            .as_ref()
+            .map_or(0, |u| u.chains.iter().map(|c| c.sweeps_left).sum())
+    }
 }
 
 /// Why an engine call failed.
@@ -196,8 +217,8 @@ impl From<Interrupted> for EngineError {
 }
 
 /// Asked between the steps of a long engine call; once it answers true the call stops and
-/// fails with [`EngineError::Interrupted`], keeping in the engine the work it completed (the
-/// chain state to persist, see [`ChainState::unfinished`]), and nothing else.
+/// fails with [`EngineError::Interrupted`], keeping in the engine only work it completed: the
+/// model once fitted, or a part-way fit's sweeps (see [`ChainState::unfinished`]).
 pub type Stop = Arc<dyn Fn() -> bool + Send + Sync>;
 
 /// Seed-stream tags, so that each use of randomness draws from its own stream.
@@ -674,9 +695,10 @@ impl Engine {
     /// The hyperparameter particles for the data of `posterior`, advancing the saved chain
     /// when the data grew since it was last advanced (or finishing a fit a stop left
     /// unfinished), and the mixture of their GPs. An advanced chain's GP is fitted in the
-    /// chain's own task, where its last factorisation is at hand (see [`advance_chains`]); the
-    /// others, in parallel afterwards. A stop during the sweeps keeps those done in the chain
-    /// state (see [`ChainState::unfinished`]) and fails the call.
+    /// chain's own task (where a chain that swept in this call has its last factorisation at
+    /// hand, see [`advance_chains`]); the others, in parallel afterwards. A stop during the
+    /// sweeps keeps those done beside the last complete fit (see [`ChainState::unfinished`])
+    /// and fails the call.
     fn hyperparameters(
         &mut self,
         posterior: &Posterior<'_>,
@@ -687,9 +709,7 @@ impl Engine {
         let seed = mix_seed(&[self.settings.seed, STREAM_CHAIN, n as u64]);
         let start = posterior.prior.centre(self.dims);
         let usable = |c: &ChainState, m: usize| {
-            c.particles.len() == m
-                && c.particles.iter().all(|t| t.len() == self.dims + 1)
-                && (c.unfinished.is_empty() || c.unfinished.len() == m)
+            c.particles.len() == m && c.particles.iter().all(|t| t.len() == self.dims + 1)
         };
         let (thetas, advanced) = match &self.settings.hyperparameters {
             Hyperparameters::Fixed {
@@ -707,31 +727,68 @@ impl Engine {
                 burn_in,
                 sweeps,
             } => {
-                let mut chains = match &self.chain {
-                    Some(c) if usable(c, *particles) => resumed_chains(c, n, *sweeps),
-                    _ => vec![Chain::new(start, *burn_in); *particles],
-                };
-                let owed: Vec<usize> = chains.iter().map(|c| c.sweeps_left).collect();
-                // A stop before any sweep leaves the chain state as it was.
-                let advanced = chains.iter().any(|c| c.sweeps_left > 0).then(|| {
-                    advance_chains(
+                let saved = self.chain.as_ref().filter(|c| usable(c, *particles));
+                // The chains this fit runs: an unfinished fit on these observations continued;
+                // otherwise the last complete fit advanced by `sweeps` (none when it is on these
+                // observations), or, before the first, `burn_in` sweeps from the prior's centre.
+                let resumed = self
+                    .chain
+                    .as_ref()
+                    .and_then(|c| c.unfinished.as_ref())
+                    .filter(|u| {
+                        u.observations == n
+                            && u.chains.len() == *particles
+                            && u.chains.iter().all(|c| c.theta.len() == self.dims + 1)
+                    })
+                    .map(|u| u.chains.iter().map(ChainProgress::chain).collect());
+                let chains = resumed.or_else(|| match saved {
+                    Some(c) if c.observations == n => None,
+                    Some(c) => Some(
+                        c.particles
+                            .iter()
+                            .map(|theta| Chain::new(theta.clone(), *sweeps))
+                            .collect(),
+                    ),
+                    None => Some(vec![Chain::new(start, *burn_in); *particles]),
+                });
+                if let Some(mut chains) = chains {
+                    let owed: usize = chains.iter().map(|c| c.sweeps_left).sum();
+                    let advanced = advance_chains(
                         posterior,
                         &mut chains,
                         SliceSettings::default(),
                         seed,
                         &*stop,
                         |theta| conditioned.fit(theta),
-                    )
-                });
-                let progressed = chains.iter().zip(&owed).any(|(c, &o)| c.sweeps_left < o);
-                if let Some(Err(stopped)) = advanced
-                    && !progressed
-                {
-                    return Err(stopped.into());
+                    );
+                    match advanced {
+                        Ok(fitted) => {
+                            let thetas: Vec<Vec<f64>> =
+                                chains.into_iter().map(|c| c.theta).collect();
+                            self.chain = Some(ChainState {
+                                observations: n,
+                                particles: thetas.clone(),
+                                unfinished: None,
+                            });
+                            (thetas, Some(fitted))
+                        }
+                        // The sweeps done, if any, are kept beside the last complete fit; the
+                        // call fails.
+                        Err(stopped) => {
+                            if owed > chains.iter().map(|c| c.sweeps_left).sum() {
+                                let last = self.chain.take();
+                                self.chain = Some(ChainState {
+                                    unfinished: Some(UnfinishedFit::of(n, chains)),
+                                    ..last.unwrap_or_default()
+                                });
+                            }
+                            return Err(stopped.into());
+                        }
+                    }
+                } else {
+                    let thetas = saved.map(|c| c.particles.clone()).unwrap_or_default();
+                    (thetas, None)
                 }
-                self.chain = Some(ChainState::of(n, chains));
-                let thetas = self.chain.as_ref().map(|c| c.particles.clone());
-                (thetas.unwrap_or_default(), advanced.transpose()?)
             }
             Hyperparameters::Map => {
                 let thetas = match &self.chain {
@@ -751,7 +808,7 @@ impl Engine {
                 self.chain = Some(ChainState {
                     observations: n,
                     particles: thetas.clone(),
-                    unfinished: Vec::new(),
+                    unfinished: None,
                 });
                 (thetas, None)
             }
@@ -764,49 +821,29 @@ impl Engine {
     }
 }
 
-/// The chains that continue `saved` on `n` observations: a fit at this n where a stop left it
-/// (each chain's sweeps and stream position as saved; none owed when it was complete), or,
-/// after new data, each chain from its saved state owing the update's `sweeps` (or more, if
-/// it still owed more to an unfinished fit) on a fresh stream.
-fn resumed_chains(saved: &ChainState, n: usize, sweeps: usize) -> Vec<Chain> {
-    saved
-        .particles
-        .iter()
-        .enumerate()
-        .map(|(i, theta)| {
-            let owed = saved.unfinished.get(i);
-            let left = owed.map_or(0, |o| o.sweeps_left);
-            if saved.observations == n {
-                Chain {
-                    theta: theta.clone(),
-                    sweeps_left: left,
-                    stream_position: owed.map_or(0, |o| o.stream_position),
-                }
-            } else {
-                Chain::new(theta.clone(), left.max(sweeps))
-            }
-        })
-        .collect()
+impl ChainProgress {
+    fn chain(&self) -> Chain {
+        Chain {
+            theta: self.theta.clone(),
+            sweeps_left: self.sweeps_left,
+            stream_position: self.stream_position,
+        }
+    }
 }
 
-impl ChainState {
-    /// The state of `chains` advanced (or part-way) on `n` observations.
+impl UnfinishedFit {
+    /// The fit on `n` observations that `chains` were stopped part-way through.
     fn of(n: usize, chains: Vec<Chain>) -> Self {
-        let unfinished = if chains.iter().all(|c| c.sweeps_left == 0) {
-            Vec::new()
-        } else {
-            chains
-                .iter()
+        Self {
+            observations: n,
+            chains: chains
+                .into_iter()
                 .map(|c| ChainProgress {
+                    theta: c.theta,
                     sweeps_left: c.sweeps_left,
                     stream_position: c.stream_position,
                 })
-                .collect()
-        };
-        Self {
-            observations: n,
-            particles: chains.into_iter().map(|c| c.theta).collect(),
-            unfinished,
+                .collect(),
         }
     }
 }

@@ -107,4 +107,4 @@ def test_real_503s_are_retried_for_ask_with_client_id_only(slow_engine: Server) 
         with pytest.raises(ubo.ServiceUnavailableError):
             study.ask(client_id="arm")
         assert asks_answered_503(client) == before + 1 + 3
-        assert study.get_progress().pending == 0  # nothing was stored
+        assert study.get_progress().pending == 0  # no trial was stored
