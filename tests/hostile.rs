@@ -560,16 +560,10 @@ async fn long_engine_calls_stop_at_their_limit_and_at_sigterm(backend: Backend) 
             .await;
     }
     let before = snapshot(&server).await;
+    let ask = format!("/v1/studies/{}/ask", s.id);
+    let stopped_ask = || refused(&server, &ask, "{}", 503, "engine-timeout", None);
     let start = Instant::now();
-    let problem = refused(
-        &server,
-        &format!("/v1/studies/{}/ask", s.id),
-        "{}",
-        503,
-        "engine-timeout",
-        None,
-    )
-    .await;
+    let problem = stopped_ask().await;
     assert!(
         start.elapsed() < Duration::from_secs(10),
         "stopped after {:?}",
@@ -582,15 +576,7 @@ async fn long_engine_calls_stop_at_their_limit_and_at_sigterm(backend: Backend) 
     );
     assert_eq!(snapshot(&server).await, before);
     // The stopped fit's sweeps were kept: asking again continues it rather than starting over.
-    let again = refused(
-        &server,
-        &format!("/v1/studies/{}/ask", s.id),
-        "{}",
-        503,
-        "engine-timeout",
-        None,
-    )
-    .await;
+    let again = stopped_ask().await;
     let owed = |detail: &str| -> usize {
         let (before, _) = detail
             .split_once(" chain sweeps still to run")
