@@ -185,20 +185,27 @@ fn the_number_of_threads_does_not_change_the_bits() {
 }
 
 /// A stop at any of a call's checks (the chains' sweeps, the global stage, the settle, the
-/// local stage) fails the call with `Interrupted`, keeping only completed work: the next call
-/// gives what an uninterrupted one gives, on the same engine and on one rebuilt from the
-/// stopped call's chain state (as the server does); a stop at the first check changes nothing
-/// and a stop after the last fails nothing; for sampled and for fixed hyperparameters (whose
+/// local stage) fails the call with `Interrupted`, keeping only completed work beside the last
+/// complete fit: the same call again gives what an uninterrupted one gives, on the same engine
+/// and on one rebuilt from the stopped call's stored chain state (as the server does); a call
+/// on more data gives what it gives had the stopped call never been made; a stop at the first
+/// check changes nothing and a stop after the last fails nothing; for sampled and for fixed hyperparameters (whose
 /// fit asks nothing), and for a batch of two (whose second point is maximised on fantasies of
 /// the first).
 #[test]
 fn a_stopped_call_fails_and_the_next_gives_what_an_unstopped_one_gives() {
     use ubo::study::Hyperparameters;
     use ubo::study::engine::EngineError;
-    let data = observations(10);
-    let context = AskContext::new(10, &data, &[]);
+    let data = observations(11);
+    let context = AskContext::new(10, &data[..10], &[]);
+    let grown = AskContext::new(11, &data, &[]);
     for mode in [
-        Hyperparameters::default(),
+        // Three sweeps an update, so that a stop can come part-way through a chain.
+        Hyperparameters::Mcmc {
+            particles: 10,
+            burn_in: 100,
+            sweeps: 3,
+        },
         Hyperparameters::Fixed {
             length_scales: vec![0.3, 0.3],
             signal_variance: 1.0,
@@ -227,6 +234,8 @@ fn a_stopped_call_fails_and_the_next_gives_what_an_unstopped_one_gives() {
             (expected, counted.load(Ordering::Relaxed))
         };
         assert!(checks >= 4, "{mode:?}: {checks} checks");
+        // With no call on ten: the call on eleven from the fit on nine.
+        let skipped = prepared().suggest(&grown, 1).unwrap();
         let mut late = prepared();
         late.set_stop(stopping_at(checks));
         assert_eq!(late.suggest(&context, 2), Ok(expected.clone()), "{mode:?}");
@@ -240,14 +249,38 @@ fn a_stopped_call_fails_and_the_next_gives_what_an_unstopped_one_gives() {
                 Err(EngineError::Interrupted),
                 "{mode:?}, a stop at check {k} of {checks}"
             );
-            if k == 0 {
-                assert_eq!(engine.chain_state(), before.as_ref(), "{mode:?}");
+            // The complete fit is still the one on nine; any work kept is on ten.
+            let kept = engine.chain_state().cloned();
+            if let (Some(kept), Some(before)) = (&kept, &before) {
+                assert_eq!(
+                    (kept.observations, &kept.particles),
+                    (before.observations, &before.particles),
+                    "{mode:?}, check {k}"
+                );
+                assert!(
+                    kept.unfinished
+                        .as_ref()
+                        .is_none_or(|u| u.observations == 10)
+                );
             }
-            let mut rebuilt = Engine::restore(2, s.clone(), engine.chain_state().cloned()).unwrap();
+            if k == 0 {
+                assert_eq!(kept, before, "{mode:?}");
+            }
+            // Through the stored JSON, as the server keeps it.
+            let stored = kept.map(|c| serde_json::to_string(&c).unwrap());
+            let restored = || {
+                let chain = stored.as_ref().map(|j| serde_json::from_str(j).unwrap());
+                Engine::restore(2, s.clone(), chain).unwrap()
+            };
             assert_eq!(
-                rebuilt.suggest(&context, 2).unwrap(),
+                restored().suggest(&context, 2).unwrap(),
                 expected,
                 "{mode:?}, rebuilt after a stop at check {k}"
+            );
+            assert_eq!(
+                restored().suggest(&grown, 1).unwrap(),
+                skipped,
+                "{mode:?}, on eleven after a stop on ten at check {k}"
             );
             engine.set_stop(stopping_at(usize::MAX));
             assert_eq!(
@@ -277,7 +310,9 @@ fn a_burn_in_stopped_again_and_again_ends_where_an_unstopped_one_does() {
     let mut saved: Option<ChainState> = None;
     let mut stops = 0;
     let suggested = loop {
-        let mut engine = Engine::restore(2, s.clone(), saved.clone()).unwrap();
+        let stored = saved.as_ref().map(|c| serde_json::to_string(c).unwrap());
+        let chain = stored.map(|j| serde_json::from_str(&j).unwrap());
+        let mut engine = Engine::restore(2, s.clone(), chain).unwrap();
         engine.set_stop(stopping_at(150));
         let result = engine.suggest(&context, 1);
         let chain = engine.chain_state().cloned();

@@ -584,13 +584,42 @@ async fn long_engine_calls_stop_at_their_limit_and_at_sigterm(backend: Backend) 
         before.rsplit('(').next().unwrap().parse().expect(detail)
     };
     let (first, second) = (owed(&problem.detail), owed(&again.detail));
-    // A restart would owe about as much again; continuing owes less by about the first
-    // call's sweeps (a third of them as a margin for the second call's set-up).
-    let total = 64 * 2000;
     assert!(
-        first < total && second + (total - first) / 3 <= first,
+        second < first && first < 64 * 2000,
         "sweeps owed: {first}, then {second}"
     );
+    // A burn-in of several times one call's work finishes over repeated asks (restarting it
+    // each time, none would).
+    let moderate = json!({
+        "name": "moderate", "parameters": heavy["parameters"].clone(), "initial_design": 0,
+        "hyperparameters": {"mode": "mcmc", "particles": 64, "burn_in": (5 * (64 * 2000 - first) / 64).min(2000), "sweeps": 1}
+    });
+    let m: Study = server.post("/v1/studies", moderate).await;
+    for i in 0..40 {
+        let _: Value = server
+            .post(&format!("/v1/studies/{}/trials", m.id), import(i))
+            .await;
+    }
+    let ask_moderate = format!("/v1/studies/{}/ask", m.id);
+    let mut tries = 1;
+    while server
+        .client
+        .http()
+        .post(server.client.url(&ask_moderate))
+        .json(&json!({}))
+        .send()
+        .await
+        .unwrap()
+        .status()
+        == 503
+    {
+        tries += 1;
+        assert!(tries <= 60, "the burn-in did not finish in 60 tries");
+    }
+    eprintln!("the moderate burn-in finished on try {tries}");
+    let url = server.client.url(&format!("/v1/studies/{}", m.id));
+    let deleted = server.client.http().delete(url).send().await.unwrap();
+    assert_eq!(deleted.status(), 204);
     assert_eq!(snapshot(&server).await, before);
     alive(&server).await;
     server.kill();

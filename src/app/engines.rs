@@ -172,7 +172,7 @@ impl EngineSlot {
             (engine, value, start.elapsed())
         })
         .await;
-        let (engine, value, elapsed) = match joined {
+        let (mut engine, value, elapsed) = match joined {
             Ok((engine, Ok(value), elapsed)) => (engine, value, elapsed),
             Ok((engine, Err(EngineError::Interrupted), _)) => {
                 self.reset();
@@ -209,6 +209,7 @@ impl EngineSlot {
             }
         };
         let after = engine.chain_state().cloned();
+        engine.set_stop(Arc::new(|| false));
         self.engine = Some(engine);
         let run = EngineRun {
             value,

@@ -370,6 +370,48 @@ impl Engine {
         context: &AskContext<'_>,
         count: usize,
     ) -> Result<Vec<Suggestion>, EngineError> {
+        let before = self.chain.clone();
+        let suggestions = self.suggest_batch(context, count);
+        if suggestions.is_err() {
+            self.set_aside_fit_of_failed_call(before);
+        }
+        suggestions
+    }
+
+    /// After a call that failed once its fit was complete: the fit is kept as the unfinished
+    /// one on its observations (nothing left to sweep), and the last complete fit is the one
+    /// from before the call, as when a stop comes during the fit. The next call on the same
+    /// observations takes the fit up again; one on more observations starts from the same
+    /// fit whenever the stop came.
+    fn set_aside_fit_of_failed_call(&mut self, before: Option<ChainState>) {
+        let Some(fit) = self
+            .chain
+            .take_if(|c| c.unfinished.is_none() && Some(&*c) != before.as_ref())
+        else {
+            return;
+        };
+        self.chain = Some(ChainState {
+            unfinished: Some(UnfinishedFit {
+                observations: fit.observations,
+                chains: fit
+                    .particles
+                    .into_iter()
+                    .map(|theta| ChainProgress {
+                        theta,
+                        sweeps_left: 0,
+                        stream_position: 0,
+                    })
+                    .collect(),
+            }),
+            ..before.unwrap_or_default()
+        });
+    }
+
+    fn suggest_batch(
+        &mut self,
+        context: &AskContext<'_>,
+        count: usize,
+    ) -> Result<Vec<Suggestion>, EngineError> {
         let AskContext {
             asked,
             observations,
@@ -791,7 +833,15 @@ impl Engine {
                 }
             }
             Hyperparameters::Map => {
+                let set_aside = self
+                    .chain
+                    .as_ref()
+                    .and_then(|c| c.unfinished.as_ref())
+                    .filter(|u| u.observations == n && u.chains.len() == 1)
+                    .map(|u| u.chains[0].theta.clone())
+                    .filter(|theta| theta.len() == self.dims + 1);
                 let thetas = match &self.chain {
+                    _ if set_aside.is_some() => set_aside.into_iter().collect(),
                     Some(c) if usable(c, 1) && c.observations == n => c.particles.clone(),
                     other => {
                         let (from, search) = other
