@@ -124,8 +124,9 @@ pub fn never() -> bool {
 /// One chain of an advance by several sweeps: its state, the sweeps it still owes, and how far
 /// its random stream has been read. A stopped advance leaves its chains part-way, and advancing
 /// them again on the same data and seed continues each stream where it stopped, so that a fit
-/// stopped any number of times ends on the bits of one that never was.
-#[derive(Debug, Clone, PartialEq)]
+/// stopped any number of times ends on the bits of one that never was. (Serialisable: the
+/// engine stores part-way chains with the study.)
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Chain {
     pub theta: Vec<f64>,
     pub sweeps_left: usize,

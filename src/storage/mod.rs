@@ -271,7 +271,8 @@ fn to_json<T: serde::Serialize>(value: &T) -> String {
 
 #[cfg(test)]
 mod golden {
-    use crate::study::engine::{ChainProgress, ChainState, UnfinishedFit};
+    use crate::math::hyperparameters::Chain;
+    use crate::study::engine::{ChainState, UnfinishedFit};
     use crate::study::{EngineSettings, Strategy};
 
     /// The settings JSON the `studies.settings` column holds for today's defaults. A change to
@@ -316,7 +317,7 @@ mod golden {
         let stopped = ChainState {
             unfinished: Some(UnfinishedFit {
                 observations: 13,
-                chains: vec![ChainProgress {
+                chains: vec![Chain {
                     theta: vec![0.5, -0.25, 2.0],
                     sweeps_left: 40,
                     stream_position: u64::MAX,

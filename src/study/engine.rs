@@ -172,17 +172,8 @@ pub struct ChainState {
 pub struct UnfinishedFit {
     /// Number of observations the fit is on.
     pub observations: usize,
-    /// Each particle's chain as the stop left it.
-    pub chains: Vec<ChainProgress>,
-}
-
-/// One particle's chain in an unfinished fit.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ChainProgress {
-    pub theta: Vec<f64>,
-    pub sweeps_left: usize,
-    /// 32-bit words its random stream has given so far.
-    pub stream_position: u64,
+    /// Each particle's chain as the stop left it (state, sweeps left, stream position).
+    pub chains: Vec<Chain>,
 }
 
 impl ChainState {
@@ -191,6 +182,16 @@ impl ChainState {
         self.unfinished
             .as_ref()
             .map_or(0, |u| u.chains.iter().map(|c| c.sweeps_left).sum())
+    }
+
+    /// The unfinished fit, if it is on `n` observations and has `particles` chains of `dims`
+    /// inputs: the one a call on these observations takes up.
+    fn unfinished_on(&self, n: usize, particles: usize, dims: usize) -> Option<&UnfinishedFit> {
+        self.unfinished.as_ref().filter(|u| {
+            u.observations == n
+                && u.chains.len() == particles
+                && u.chains.iter().all(|c| c.theta.len() == dims + 1)
+        })
     }
 }
 
@@ -396,11 +397,7 @@ impl Engine {
                 chains: fit
                     .particles
                     .into_iter()
-                    .map(|theta| ChainProgress {
-                        theta,
-                        sweeps_left: 0,
-                        stream_position: 0,
-                    })
+                    .map(|theta| Chain::new(theta, 0))
                     .collect(),
             }),
             ..before.unwrap_or_default()
@@ -776,13 +773,8 @@ impl Engine {
                 let resumed = self
                     .chain
                     .as_ref()
-                    .and_then(|c| c.unfinished.as_ref())
-                    .filter(|u| {
-                        u.observations == n
-                            && u.chains.len() == *particles
-                            && u.chains.iter().all(|c| c.theta.len() == self.dims + 1)
-                    })
-                    .map(|u| u.chains.iter().map(ChainProgress::chain).collect());
+                    .and_then(|c| c.unfinished_on(n, *particles, self.dims))
+                    .map(|u| u.chains.clone());
                 let chains = resumed.or_else(|| match saved {
                     Some(c) if c.observations == n => None,
                     Some(c) => Some(
@@ -820,7 +812,10 @@ impl Engine {
                             if owed > chains.iter().map(|c| c.sweeps_left).sum() {
                                 let last = self.chain.take();
                                 self.chain = Some(ChainState {
-                                    unfinished: Some(UnfinishedFit::of(n, chains)),
+                                    unfinished: Some(UnfinishedFit {
+                                        observations: n,
+                                        chains,
+                                    }),
                                     ..last.unwrap_or_default()
                                 });
                             }
@@ -836,10 +831,8 @@ impl Engine {
                 let set_aside = self
                     .chain
                     .as_ref()
-                    .and_then(|c| c.unfinished.as_ref())
-                    .filter(|u| u.observations == n && u.chains.len() == 1)
-                    .map(|u| u.chains[0].theta.clone())
-                    .filter(|theta| theta.len() == self.dims + 1);
+                    .and_then(|c| c.unfinished_on(n, 1, self.dims))
+                    .map(|u| u.chains[0].theta.clone());
                 let thetas = match &self.chain {
                     _ if set_aside.is_some() => set_aside.into_iter().collect(),
                     Some(c) if usable(c, 1) && c.observations == n => c.particles.clone(),
@@ -868,33 +861,6 @@ impl Engine {
             None => conditioned.mixture_of(&thetas)?,
         };
         Ok((thetas, mixture))
-    }
-}
-
-impl ChainProgress {
-    fn chain(&self) -> Chain {
-        Chain {
-            theta: self.theta.clone(),
-            sweeps_left: self.sweeps_left,
-            stream_position: self.stream_position,
-        }
-    }
-}
-
-impl UnfinishedFit {
-    /// The fit on `n` observations that `chains` were stopped part-way through.
-    fn of(n: usize, chains: Vec<Chain>) -> Self {
-        Self {
-            observations: n,
-            chains: chains
-                .into_iter()
-                .map(|c| ChainProgress {
-                    theta: c.theta,
-                    sweeps_left: c.sweeps_left,
-                    stream_position: c.stream_position,
-                })
-                .collect(),
-        }
     }
 }
 
