@@ -301,6 +301,12 @@ async fn health_metrics_and_openapi_answer(backend: Backend) {
         .tell(study.id, trial.id, json!({"kind": "quality", "value": 1.0}))
         .await;
     let _ = server.ask(study.id, json!({})).await;
+    // Made-up methods are counted as "other": the metrics do not grow with what clients send.
+    for i in 0..20 {
+        let method = reqwest::Method::from_bytes(format!("ZZZ{i}").as_bytes()).unwrap();
+        let sent = server.client.http().request(method, server.url("/healthz"));
+        assert_eq!(sent.send().await.unwrap().status(), 405);
+    }
     let metrics = server.get("/metrics").await;
     assert!(
         metrics.headers()["content-type"]
@@ -313,6 +319,13 @@ async fn health_metrics_and_openapi_answer(backend: Backend) {
         r#"ubo_http_requests_total{route="/v1/studies/{study_id}/ask",method="POST",status="200"} 2"#
     ), "{text}");
     assert!(text.contains("ubo_ask_duration_seconds_count 2"), "{text}");
+    assert!(!text.contains("ZZZ"), "{text}");
+    assert!(
+        text.contains(
+            r#"ubo_http_requests_total{route="/healthz",method="other",status="405"} 20"#
+        ),
+        "{text}"
+    );
     assert!(
         text.contains(r#"ubo_trials{state="completed"} 1"#),
         "{text}"

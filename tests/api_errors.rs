@@ -3,8 +3,8 @@
 #[macro_use]
 mod common;
 
-use common::{Backend, TestServer, problem, quick_study};
-use serde_json::json;
+use common::{Backend, TestServer, ok, problem, quick_study};
+use serde_json::{Value, json};
 
 /// One bad request and the problem it must produce.
 struct Case {
@@ -379,6 +379,24 @@ async fn predict_before_any_observation_is_a_conflict(backend: Backend) {
     )
     .await;
     assert_eq!(p.kind, "/problems/no-observations");
+    server.stop().await;
+}
+
+on_both_backends!(a_study_asked_for_before_it_exists_is_served_once_created, #[tokio::test]);
+
+/// Asking, or reading the best of, a study id before it exists answers 404, and does not keep
+/// the id marked missing: once the study is created, both work.
+async fn a_study_asked_for_before_it_exists_is_served_once_created(backend: Backend) {
+    let server = TestServer::start_on(backend).await;
+    let p = problem(server.post("/v1/studies/1/ask", &json!({})).await, 404).await;
+    assert_eq!(p.kind, "/problems/study-not-found");
+    let p = problem(server.get("/v1/studies/1/best").await, 404).await;
+    assert_eq!(p.kind, "/problems/study-not-found");
+    let study = server.create_study(quick_study("late", 2)).await;
+    assert_eq!(study.id, 1);
+    let asked = server.ask(study.id, json!({})).await;
+    assert_eq!(asked.trials.len(), 1);
+    ok::<Value>(server.get("/v1/studies/1/best").await, 200).await;
     server.stop().await;
 }
 

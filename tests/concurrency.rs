@@ -186,3 +186,36 @@ async fn points_pending_at_the_same_time_all_differ(backend: Backend) {
         (4 * CLIENTS as u64, 0)
     );
 }
+
+on_both_backends!(asks_on_more_studies_than_the_pool_has_connections_all_answer, #[tokio::test(flavor = "multi_thread", worker_threads = 2)]);
+
+/// 24 asks sent together, each on its own study (more than PostgreSQL's 16 connections):
+/// every one answers 200 at once. Each ask holds a connection for its study lock and reads
+/// through another; with every connection held by a lock, all waited for the pool's 30 s
+/// acquire timeout and answered 500.
+async fn asks_on_more_studies_than_the_pool_has_connections_all_answer(backend: Backend) {
+    let server = Arc::new(TestServer::start_on(backend).await);
+    let mut studies = Vec::new();
+    for i in 0..24 {
+        let body = json!({"name": format!("study {i}"), "parameters": [{"name": "a", "low": 0, "high": 1}]});
+        studies.push(server.create_study(body).await.id);
+    }
+    let start = std::time::Instant::now();
+    let mut together = tokio::task::JoinSet::new();
+    for id in studies {
+        let server = server.clone();
+        together.spawn(async move {
+            let response = server
+                .post(&format!("/v1/studies/{id}/ask"), &json!({}))
+                .await;
+            response.status().as_u16()
+        });
+    }
+    let statuses = together.join_all().await;
+    assert!(statuses.iter().all(|s| *s == 200), "{statuses:?}");
+    assert!(
+        start.elapsed() < Duration::from_secs(20),
+        "{:?} for 24 initial-design asks",
+        start.elapsed()
+    );
+}

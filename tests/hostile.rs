@@ -540,25 +540,43 @@ on_both_backends!(long_engine_calls_stop_at_their_limit_and_at_sigterm, #[tokio:
 /// Case 2 at run time: an engine call past the server's limit stops and answers 503 (no trial
 /// stored, the server free; the fit's sweeps kept, so that the next ask owes fewer); and
 /// SIGTERM stops the server within 5 s while an engine call runs.
-async fn long_engine_calls_stop_at_their_limit_and_at_sigterm(backend: Backend) {
-    let dir = tempfile::tempdir().unwrap();
-    let db = backend.fresh_db(dir.path()).await;
+/// A 2-D study whose first model fit (64 chains, a burn-in of 2,000 sweeps each, on 40
+/// imported observations) takes far longer than a second.
+async fn heavy_study(server: &Binary) -> Study {
     let heavy = json!({
         "name": "heavy", "parameters": [{"name": "a", "low": 0, "high": 1}, {"name": "b", "low": 0, "high": 1}],
         "initial_design": 0,
         "hyperparameters": {"mode": "mcmc", "particles": 64, "burn_in": 2000, "sweeps": 100}
     });
-    let import = |i: usize| {
-        let (a, b) = ((i as f64 * 0.37) % 1.0, (i as f64 * 0.61) % 1.0);
-        json!({"parameters": {"a": a, "b": b}, "outcome": {"kind": "quality", "value": (6.0 * a).sin() + b}})
-    };
-    let server = Binary::start(&db, &["--engine-timeout", "1"]).await;
-    let s: Study = server.post("/v1/studies", heavy.clone()).await;
+    let s: Study = server.post("/v1/studies", heavy).await;
+    import_observations(server, s.id).await;
+    s
+}
+
+/// Imports 40 observations of a smooth function of (a, b) into a study.
+async fn import_observations(server: &Binary, study: i64) {
     for i in 0..40 {
+        let (a, b) = ((i as f64 * 0.37) % 1.0, (i as f64 * 0.61) % 1.0);
+        let import = json!({"parameters": {"a": a, "b": b}, "outcome": {"kind": "quality", "value": (6.0 * a).sin() + b}});
         let _: Value = server
-            .post(&format!("/v1/studies/{}/trials", s.id), import(i))
+            .post(&format!("/v1/studies/{study}/trials"), import)
             .await;
     }
+}
+
+/// The chain sweeps a 503 engine-timeout's detail says the stored fit still owes.
+fn sweeps_owed(detail: &str) -> usize {
+    let (before, _) = detail
+        .split_once(" chain sweeps still to run")
+        .expect(detail);
+    before.rsplit('(').next().unwrap().parse().expect(detail)
+}
+
+async fn long_engine_calls_stop_at_their_limit_and_at_sigterm(backend: Backend) {
+    let dir = tempfile::tempdir().unwrap();
+    let db = backend.fresh_db(dir.path()).await;
+    let server = Binary::start(&db, &["--engine-timeout", "1"]).await;
+    let s = heavy_study(&server).await;
     let before = snapshot(&server).await;
     let ask = format!("/v1/studies/{}/ask", s.id);
     let stopped_ask = || refused(&server, &ask, "{}", 503, "engine-timeout", None);
@@ -577,13 +595,7 @@ async fn long_engine_calls_stop_at_their_limit_and_at_sigterm(backend: Backend) 
     assert_eq!(snapshot(&server).await, before);
     // The stopped fit's sweeps were kept: asking again continues it rather than starting over.
     let again = stopped_ask().await;
-    let owed = |detail: &str| -> usize {
-        let (before, _) = detail
-            .split_once(" chain sweeps still to run")
-            .expect(detail);
-        before.rsplit('(').next().unwrap().parse().expect(detail)
-    };
-    let (first, second) = (owed(&problem.detail), owed(&again.detail));
+    let (first, second) = (sweeps_owed(&problem.detail), sweeps_owed(&again.detail));
     assert!(
         second < first && first < 64 * 2000,
         "sweeps owed: {first}, then {second}"
@@ -591,15 +603,12 @@ async fn long_engine_calls_stop_at_their_limit_and_at_sigterm(backend: Backend) 
     // A burn-in of several times one call's work finishes over repeated asks (restarting it
     // each time, none would).
     let moderate = json!({
-        "name": "moderate", "parameters": heavy["parameters"].clone(), "initial_design": 0,
+        "name": "moderate", "parameters": [{"name": "a", "low": 0, "high": 1}, {"name": "b", "low": 0, "high": 1}],
+        "initial_design": 0,
         "hyperparameters": {"mode": "mcmc", "particles": 64, "burn_in": (5 * (64 * 2000 - first) / 64).min(2000), "sweeps": 1}
     });
     let m: Study = server.post("/v1/studies", moderate).await;
-    for i in 0..40 {
-        let _: Value = server
-            .post(&format!("/v1/studies/{}/trials", m.id), import(i))
-            .await;
-    }
+    import_observations(&server, m.id).await;
     let ask_moderate = format!("/v1/studies/{}/ask", m.id);
     let mut tries = 1;
     while server
@@ -654,6 +663,71 @@ async fn long_engine_calls_stop_at_their_limit_and_at_sigterm(backend: Backend) 
     // Nothing was lost: the study and its 40 observations are there after a restart.
     let again = Binary::start(&db, &[]).await;
     assert_eq!(snapshot(&again).await, before);
+}
+
+on_both_backends!(engine_calls_stop_within_the_request_timeout, #[tokio::test(flavor = "multi_thread", worker_threads = 2)]);
+
+/// An engine call stops by its request's own limit too (`--request-timeout` here shorter than
+/// `--engine-timeout`, as for a request that waited behind the study's other calls): two asks
+/// sent together on a heavy study both answer 503 engine-timeout in time, the second after
+/// waiting for the first, and the fit's progress is kept; a request cut off by the 408 would
+/// keep nothing.
+async fn engine_calls_stop_within_the_request_timeout(backend: Backend) {
+    let dir = tempfile::tempdir().unwrap();
+    let db = backend.fresh_db(dir.path()).await;
+    let server = Binary::start(&db, &["--engine-timeout", "600", "--request-timeout", "3"]).await;
+    let s = heavy_study(&server).await;
+    let before = snapshot(&server).await;
+    let url = server.client.url(&format!("/v1/studies/{}/ask", s.id));
+    let mut together = tokio::task::JoinSet::new();
+    for _ in 0..2 {
+        let (http, url) = (server.client.http().clone(), url.clone());
+        together.spawn(async move {
+            let start = Instant::now();
+            let response = http.post(url).json(&json!({})).send().await.unwrap();
+            let status = response.status().as_u16();
+            let problem: Problem = serde_json::from_str(&response.text().await.unwrap()).unwrap();
+            (status, problem, start.elapsed())
+        });
+    }
+    let mut answers = together.join_all().await;
+    answers.sort_by_key(|(_, _, elapsed)| *elapsed);
+    for (status, problem, elapsed) in &answers {
+        assert_eq!(
+            (*status, problem.kind.as_str()),
+            (503, "/problems/engine-timeout"),
+            "after {elapsed:?}: {}",
+            problem.detail
+        );
+        assert!(
+            problem.detail.contains("--request-timeout"),
+            "{}",
+            problem.detail
+        );
+    }
+    // The first to run kept its sweeps; the second, which found the first's fit stored, ran
+    // only what was left of its three seconds.
+    let first = sweeps_owed(&answers[0].1.detail);
+    assert!(first < 64 * 2000, "sweeps owed: {first}");
+    assert_eq!(snapshot(&server).await, before);
+    // The kept sweeps are built on: the next ask owes fewer.
+    let (status, again) = send(
+        &server,
+        "POST",
+        &format!("/v1/studies/{}/ask", s.id),
+        Some("{}"),
+        &[],
+    )
+    .await;
+    let again = again.expect("a problem body");
+    assert_eq!(status, 503, "{}", again.detail);
+    assert!(
+        sweeps_owed(&again.detail) < first,
+        "{} then {}",
+        first,
+        again.detail
+    );
+    alive(&server).await;
 }
 
 on_both_backends!(imports_arriving_together_stop_at_the_trial_cap, #[tokio::test(flavor = "multi_thread", worker_threads = 2)]);

@@ -85,6 +85,22 @@ async fn a_vanished_clients_trials_expire_and_leave_the_model_and_the_budget(bac
     assert_eq!((progress.pending, progress.budget_left), (3, Some(5)));
 
     tokio::time::sleep(Duration::from_millis(1300)).await;
+    // The list of studies, read first, counts them expired too.
+    let list: Value = server.get("/v1/studies").await;
+    let listed = list["items"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["id"] == vanished.id)
+        .unwrap();
+    assert_eq!(
+        (
+            &listed["progress"]["pending"],
+            &listed["progress"]["expired"]
+        ),
+        (&json!(0), &json!(3)),
+        "{listed}"
+    );
     let progress: Progress = server
         .get(&format!("/v1/studies/{}/progress", vanished.id))
         .await;

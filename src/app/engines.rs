@@ -81,13 +81,15 @@ impl EngineSlot {
 
     /// The study as stored now. When its version moved since the last look (a write here or on
     /// another server), an engine whose chain is not the stored one is dropped, so that the
-    /// next call restores it from the stored chain; a study deleted elsewhere is gone here too.
+    /// next call restores it from the stored chain; a study deleted elsewhere is gone here too
+    /// (the slot emptied, not marked deleted: a study asked for before it was created is found
+    /// once it is).
     pub async fn study(&mut self, db: &Db, id: Id) -> Result<Arc<StudyRecord>, AppError> {
         if self.deleted {
             return Err(AppError::StudyNotFound(id));
         }
         let Some(stored) = db.study(id).await? else {
-            self.mark_deleted();
+            self.reset();
             return Err(AppError::StudyNotFound(id));
         };
         if let Some(study) = &self.study
@@ -128,7 +130,9 @@ impl EngineSlot {
     }
 
     /// Runs `call` on the study's engine on the blocking thread pool, stopped once it runs past
-    /// `limits.timeout`, the server shuts down or the request is dropped, and hands `lock` back
+    /// `limits.timeout` or `answer_by` (the request's own limit: a call that waited behind the
+    /// study's others gets what is left of it), the server shuts down or the request is
+    /// dropped, and hands `lock` back
     /// for storing the result. A failed call drops the engine, so that the next call rebuilds
     /// it from stored state; one that a time limit or a shutdown stopped first stores the chain
     /// state it advanced (releasing `lock`), so that the next call continues the fit instead of
@@ -140,6 +144,7 @@ impl EngineSlot {
         lock: StudyLock,
         study: &StudyRecord,
         limits: &EngineLimits,
+        answer_by: Instant,
         call: impl FnOnce(&mut Engine) -> Result<R, EngineError> + Send + 'static,
     ) -> Result<(EngineRun<R>, StudyLock), AppError> {
         let mut engine = match self.engine.take() {
@@ -154,7 +159,8 @@ impl EngineSlot {
                 reason: e.to_string(),
             })?,
         };
-        let deadline = Instant::now() + limits.timeout;
+        let started = Instant::now();
+        let deadline = (started + limits.timeout).min(answer_by);
         let shutdown = limits.shutdown.clone();
         // A request dropped while its engine call runs (the client went away, or the request's
         // own time limit) stops the call too, rather than leaving it to run without an owner.
@@ -190,10 +196,19 @@ impl EngineSlot {
                 if limits.shutdown.load(Ordering::Relaxed) {
                     return Err(AppError::ShuttingDown);
                 }
-                tracing::warn!(study = study.id, timeout = ?limits.timeout, ?kept, "engine call timed out");
+                let allowed = deadline.saturating_duration_since(started);
+                let by_request = allowed < limits.timeout;
+                tracing::warn!(
+                    study = study.id,
+                    ?allowed,
+                    by_request,
+                    ?kept,
+                    "engine call timed out"
+                );
                 return Err(AppError::EngineTimeout {
                     study_id: study.id,
-                    timeout: limits.timeout,
+                    allowed,
+                    by_request,
                     kept,
                 });
             }

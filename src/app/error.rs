@@ -33,13 +33,23 @@ pub enum AppError {
     /// An engine call ran past its time limit and was stopped; no trial was stored, but the
     /// work it completed on the model's fit was (see `kept`).
     #[error(
-        "the engine needed more than {} s for study {study_id} and was stopped; {}",
-        timeout.as_secs_f64(),
+        "the engine needed more than {:.1} s for study {study_id} and was stopped{}; {}",
+        allowed.as_secs_f64(),
+        if *by_request {
+            " (the time left of this request's --request-timeout, which came before the \
+             engine's own limit)"
+        } else {
+            ""
+        },
         kept_detail(*kept)
     )]
     EngineTimeout {
         study_id: Id,
-        timeout: std::time::Duration,
+        /// The time the call had: the engine's time limit, or less when the request's own
+        /// limit came first.
+        allowed: std::time::Duration,
+        /// Whether the request's limit, not the engine's, stopped the call.
+        by_request: bool,
         /// None when nothing was kept; otherwise the chain sweeps the model's fit still owes
         /// (0: the fit is complete), stored so that the next call continues from there.
         kept: Option<usize>,

@@ -13,7 +13,7 @@ mod observations;
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 pub use engines::{DEFAULT_ENGINE_TIMEOUT, ENGINE_POOL_CAPACITY, EngineLimits, EnginePool};
 pub use error::AppError;
@@ -273,12 +273,14 @@ impl StudyService {
         Ok(StudyView { study, counts })
     }
 
-    /// One page of studies in creation order, and the number of all studies.
+    /// One page of studies in creation order, and the number of all studies (leases that ran
+    /// out counted as expired, as for one study).
     pub async fn studies(
         &self,
         limit: u32,
         offset: u64,
     ) -> Result<(Vec<StudyView>, u64), AppError> {
+        self.db.expire_leases(None).await?;
         let (studies, total) = self.db.studies(limit, offset).await?;
         let views = studies
             .into_iter()
@@ -301,12 +303,14 @@ impl StudyService {
         Ok(())
     }
 
-    /// Hands out `count` new trials, or the client's unfinished ones if it holds any.
+    /// Hands out `count` new trials, or the client's unfinished ones if it holds any. The
+    /// engine call stops by `answer_by` (the request's own limit) as well as by its time limit.
     pub async fn ask(
         &self,
         id: Id,
         count: u32,
         client_id: Option<String>,
+        answer_by: Instant,
     ) -> Result<Asked, AppError> {
         if !(1..=MAX_ASK).contains(&count) {
             return Err(AppError::invalid(
@@ -318,6 +322,8 @@ impl StudyService {
             text::check("client_id", client, MAX_TEXT)
                 .map_err(|detail| AppError::invalid("/client_id", detail))?;
         }
+        // A study that does not exist gets no engine slot (each would push a live engine out).
+        self.study(id).await?;
         let slot = self.engines.slot(id);
         let mut slot = slot.lock().await;
         // Held from reading the pending points to storing the new ones, across servers.
@@ -346,9 +352,14 @@ impl StudyService {
         check_room(id, log.counts(), u64::from(count))?;
         let data = log.data(&study.settings);
         let (run, lock) = slot
-            .run(&self.db, lock, &study, &self.limits, move |engine| {
-                engine.suggest(&data.ask_context(), count as usize)
-            })
+            .run(
+                &self.db,
+                lock,
+                &study,
+                &self.limits,
+                answer_by,
+                move |engine| engine.suggest(&data.ask_context(), count as usize),
+            )
             .await?;
         let trials = match asked_trials(&study, run.value, count) {
             Ok(trials) => trials,
@@ -505,8 +516,9 @@ impl StudyService {
         Ok(view_with(study, &qualities, trial))
     }
 
-    /// Both incumbents of the study.
-    pub async fn best(&self, id: Id) -> Result<BestView, AppError> {
+    /// Both incumbents of the study (a refit stops by `answer_by`, as in [`Self::ask`]).
+    pub async fn best(&self, id: Id, answer_by: Instant) -> Result<BestView, AppError> {
+        self.study(id).await?;
         let slot = self.engines.slot(id);
         let mut slot = slot.lock().await;
         let lock = self.db.lock_study(id).await?;
@@ -524,9 +536,14 @@ impl StudyService {
         let observations = Arc::new(data.observations);
         let (run, lock) = {
             let observations = observations.clone();
-            slot.run(&self.db, lock, &study, &self.limits, move |engine| {
-                engine.incumbents(&observations)
-            })
+            slot.run(
+                &self.db,
+                lock,
+                &study,
+                &self.limits,
+                answer_by,
+                move |engine| engine.incumbents(&observations),
+            )
             .await?
         };
         if let Err(e) = self.db.save_chain(lock, run.refit.as_ref()).await {
@@ -550,11 +567,13 @@ impl StudyService {
         Ok(best)
     }
 
-    /// The model's predictions at points given in the user's units.
+    /// The model's predictions at points given in the user's units (a refit stops by
+    /// `answer_by`, as in [`Self::ask`]).
     pub async fn predict(
         &self,
         id: Id,
         points: Vec<BTreeMap<String, f64>>,
+        answer_by: Instant,
     ) -> Result<Predictions, AppError> {
         let n = points.len();
         if !(1..=MAX_PREDICT).contains(&n) {
@@ -563,6 +582,7 @@ impl StudyService {
                 format!("give between 1 and {MAX_PREDICT} points, got {n}"),
             ));
         }
+        self.study(id).await?;
         let slot = self.engines.slot(id);
         let mut slot = slot.lock().await;
         let lock = self.db.lock_study(id).await?;
@@ -579,9 +599,14 @@ impl StudyService {
         let units = Arc::new(units);
         let (run, lock) = {
             let units = units.clone();
-            slot.run(&self.db, lock, &study, &self.limits, move |engine| {
-                engine.predict(&data.observations, &units)
-            })
+            slot.run(
+                &self.db,
+                lock,
+                &study,
+                &self.limits,
+                answer_by,
+                move |engine| engine.predict(&data.observations, &units),
+            )
             .await?
         };
         if let Err(e) = self.db.save_chain(lock, run.refit.as_ref()).await {

@@ -7,6 +7,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use axum::extract::{MatchedPath, Request, State};
+use axum::http::Method;
 use axum::middleware::Next;
 use axum::response::Response;
 
@@ -116,7 +117,24 @@ fn escape_label(value: &str) -> String {
         .replace('\n', "\\n")
 }
 
-/// Middleware: counts every request under its route template (`unmatched` for unknown routes).
+/// A request method as a metrics label: the methods the API and the dashboard answer, and
+/// `other` for the rest (any token is a valid method, so counting them as sent would let
+/// anyone grow the metrics without bound).
+fn method_label(method: &Method) -> &'static str {
+    match *method {
+        Method::GET => "GET",
+        Method::POST => "POST",
+        Method::DELETE => "DELETE",
+        Method::HEAD => "HEAD",
+        Method::OPTIONS => "OPTIONS",
+        Method::PUT => "PUT",
+        Method::PATCH => "PATCH",
+        _ => "other",
+    }
+}
+
+/// Middleware: counts every request under its route template (`unmatched` for unknown routes)
+/// and [`method_label`].
 pub async fn count_requests(
     State(state): State<AppState>,
     request: Request,
@@ -126,10 +144,10 @@ pub async fn count_requests(
         .extensions()
         .get::<MatchedPath>()
         .map_or_else(|| "unmatched".to_owned(), |p| p.as_str().to_owned());
-    let method = request.method().to_string();
+    let method = method_label(request.method());
     let response = next.run(request).await;
     state
         .metrics
-        .count_request(&route, &method, response.status().as_u16());
+        .count_request(&route, method, response.status().as_u16());
     response
 }

@@ -6,6 +6,7 @@ pub mod access;
 mod auth;
 mod convert;
 mod dashboard;
+mod deadline;
 pub mod error;
 mod extract;
 mod handlers;
@@ -121,6 +122,10 @@ pub fn router(state: AppState) -> Router {
         ))
         .fallback(error::route_not_found)
         .layer(RequestBodyLimitLayer::new(BODY_LIMIT))
+        .layer(middleware::from_fn_with_state(
+            state.clone(),
+            deadline::stamp,
+        ))
         .layer(TimeoutLayer::with_status_code(
             axum::http::StatusCode::REQUEST_TIMEOUT,
             state.limits.request_timeout,

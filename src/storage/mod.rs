@@ -201,7 +201,7 @@ pub struct StudyLock {
 
 enum Held {
     Sqlite,
-    Postgres(sqlx::Transaction<'static, sqlx::Postgres>),
+    Postgres(postgres::Locked),
 }
 
 impl Db {

@@ -1,10 +1,12 @@
 //! The PostgreSQL backend: its pool, migrations, study lock and dialect (see the module above).
 
 use std::str::FromStr;
+use std::sync::Arc;
 use std::time::Duration;
 
 use sqlx::postgres::{PgConnectOptions, PgPool, PgPoolOptions};
 use sqlx::{Postgres, Transaction};
+use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 
 use super::{Durability, Held, Result, StorageError, StudyLock};
 use crate::study::Id;
@@ -13,11 +15,20 @@ use crate::study::Id;
 /// transaction) while the engine runs, and only one engine call per study runs in a server.
 pub const MAX_CONNECTIONS: u32 = 16;
 
-/// One pool, named twice so that the operations address it as the SQLite backend's pools.
+/// Study locks one server holds at once (each holds a connection, waiting for the advisory
+/// lock or while its engine runs): half the pool, so that the lock holders' own reads (the
+/// study, its trials, expired leases) and other requests always find a connection. With every
+/// connection held by a lock, each holder would wait for a second one until the pool's acquire
+/// timeout. More engine calls wait for a permit, without a connection.
+pub const MAX_STUDY_LOCKS: usize = MAX_CONNECTIONS as usize / 2;
+
+/// One pool, named twice so that the operations address it as the SQLite backend's pools, and
+/// the permits of [`MAX_STUDY_LOCKS`].
 #[derive(Clone, Debug)]
 pub struct Pools {
     pub read: PgPool,
     pub write: PgPool,
+    locks: Arc<Semaphore>,
 }
 
 impl Pools {
@@ -37,25 +48,42 @@ impl Pools {
         Ok(Self {
             read: pool.clone(),
             write: pool,
+            locks: Arc::new(Semaphore::new(MAX_STUDY_LOCKS)),
         })
     }
 }
 
 /// A transaction holding `pg_advisory_xact_lock(study_id)`: writes to one study's trials that
-/// must not interleave (asks, imports, deletes) run one at a time across all servers.
-pub async fn begin_locked(pools: &Pools, study_id: Id) -> Result<Transaction<'static, Postgres>> {
+/// must not interleave (asks, imports, deletes) run one at a time across all servers. Taken
+/// under one of the server's [`MAX_STUDY_LOCKS`] permits, held as long as the transaction.
+pub async fn begin_locked(pools: &Pools, study_id: Id) -> Result<Locked> {
+    let permit = pools
+        .locks
+        .clone()
+        .acquire_owned()
+        .await
+        .expect("the study locks' semaphore is never closed");
     let mut tx = pools.write.begin().await?;
     sqlx::query("SELECT pg_advisory_xact_lock($1)")
         .bind(study_id)
         .execute(&mut *tx)
         .await?;
-    Ok(tx)
+    Ok(Locked {
+        tx,
+        _permit: permit,
+    })
+}
+
+/// A study lock's transaction with its permit.
+pub struct Locked {
+    tx: Transaction<'static, Postgres>,
+    _permit: OwnedSemaphorePermit,
 }
 
 /// The write transaction of the engine call `lock` was taken for: the one holding the lock.
 pub async fn writer(_pools: &Pools, lock: StudyLock) -> Result<Transaction<'static, Postgres>> {
     match lock.held {
-        Held::Postgres(tx) => Ok(tx),
+        Held::Postgres(locked) => Ok(locked.tx),
         Held::Sqlite => Err(StorageError::Corrupt(
             "a SQLite study lock given to PostgreSQL".into(),
         )),

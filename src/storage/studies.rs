@@ -203,8 +203,9 @@ impl Db {
     /// Deletes a study and its trials; false when there was no such study. Waits for the
     /// study's running engine call on any server (its [`super::StudyLock`]).
     pub async fn delete_study(&self, id: Id) -> Result<bool> {
+        let lock = self.lock_study(id).await?;
         let deleted = with_backend!(self, |pools, d| {
-            let mut tx = d::begin_locked(pools, id).await?;
+            let mut tx = d::writer(pools, lock).await?;
             let done = sqlx::query("DELETE FROM studies WHERE id = $1")
                 .bind(id)
                 .execute(&mut *tx)

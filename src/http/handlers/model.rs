@@ -1,11 +1,13 @@
 //! Handlers that read the model: best and predict.
 
+use axum::Extension;
 use axum::extract::State;
 
 use crate::study::Id;
 use crate::wire::{Best, PredictRequest, PredictResponse};
 
 use super::super::AppState;
+use super::super::deadline::AnswerBy;
 use super::super::error::ApiError;
 use super::super::extract::{Json, Path};
 
@@ -20,8 +22,9 @@ use super::super::extract::{Json, Path};
 pub async fn best(
     State(state): State<AppState>,
     Path(study_id): Path<Id>,
+    Extension(AnswerBy(answer_by)): Extension<AnswerBy>,
 ) -> Result<axum::Json<Best>, ApiError> {
-    let best = state.service.best(study_id).await?;
+    let best = state.service.best(study_id, answer_by).await?;
     Ok(axum::Json(Best::from(&best)))
 }
 
@@ -39,8 +42,12 @@ pub async fn best(
 pub async fn predict(
     State(state): State<AppState>,
     Path(study_id): Path<Id>,
+    Extension(AnswerBy(answer_by)): Extension<AnswerBy>,
     Json(request): Json<PredictRequest>,
 ) -> Result<axum::Json<PredictResponse>, ApiError> {
-    let predictions = state.service.predict(study_id, request.points).await?;
+    let predictions = state
+        .service
+        .predict(study_id, request.points, answer_by)
+        .await?;
     Ok(axum::Json(predictions.into()))
 }

@@ -2,6 +2,7 @@
 
 use std::time::Instant;
 
+use axum::Extension;
 use axum::extract::State;
 use axum::http::{HeaderMap, HeaderValue, StatusCode};
 use axum::response::IntoResponse;
@@ -11,6 +12,7 @@ use crate::wire::{
     self, AskRequest, AskResponse, ImportRequest, Page, TellRequest, Trial, TrialQuery,
 };
 
+use super::super::deadline::AnswerBy;
 use super::super::error::ApiError;
 use super::super::extract::{Json, Path, Query};
 use super::super::{AppState, convert, paging};
@@ -34,12 +36,13 @@ use super::super::{AppState, convert, paging};
 pub async fn ask(
     State(state): State<AppState>,
     Path(study_id): Path<Id>,
+    Extension(AnswerBy(answer_by)): Extension<AnswerBy>,
     Json(request): Json<AskRequest>,
 ) -> Result<impl IntoResponse, ApiError> {
     let start = Instant::now();
     let asked = state
         .service
-        .ask(study_id, request.count, request.client_id)
+        .ask(study_id, request.count, request.client_id, answer_by)
         .await?;
     let mut headers = HeaderMap::new();
     if let Some(engine) = asked.engine_time {
