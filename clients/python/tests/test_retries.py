@@ -245,7 +245,7 @@ def test_outcome_checks_values_before_sending() -> None:
 
 def test_a_failed_heartbeat_is_tried_again_at_the_next_tick(caplog: pytest.LogCaptureFixture) -> None:
     broken: Reply = (500, {"Content-Type": "application/problem+json"}, {"type": "/problems/storage-error", "title": "Storage error", "status": 500, "detail": "disk"})
-    with Stub([OK_STUDY, broken, (200, {}, TRIAL)]) as stub, fast_client(stub.url) as client:
+    with Stub([OK_STUDY, broken, (200, {}, TRIAL)]) as stub, fast_client(stub.url, retries=0) as client:
         trial = ubo.Trial(client.study(1), TRIAL)
         lease = trial.leased(interval=0.05)
         with lease:
@@ -258,3 +258,47 @@ def test_a_failed_heartbeat_is_tried_again_at_the_next_tick(caplog: pytest.LogCa
     assert isinstance(lease.last_error, ubo.ProblemError) and lease.last_error.status == 500
     assert "heartbeat failed" in caplog.text
     assert [r[1] for r in stub.requests[1:4]] == ["/v1/studies/1/trials/1/heartbeat"] * 3
+
+
+STORAGE_ERROR: Reply = (500, {"Content-Type": "application/problem+json"}, {"type": "/problems/storage-error", "title": "Storage error", "status": 500, "detail": "pool timed out"})
+TOLD: Dict[str, Any] = dict(TRIAL, state="completed", outcome={"kind": "quality", "value": 0.42}, target=0.42, lease_expires_at=None)
+
+
+@pytest.mark.parametrize("status", [408, 500, 502, 504])
+def test_server_failures_are_retried_for_retry_safe_calls(status: int) -> None:
+    failed: Reply = (status, {}, "failed")
+    with Stub([failed, OK_STUDY]) as stub, fast_client(stub.url) as client:
+        assert client.study(1).id == 1
+    assert len(stub.requests) == 2
+
+
+def test_a_tell_is_retried_past_the_clients_retries_and_after_a_read_timeout() -> None:
+    with Stub([OK_STUDY] + [STORAGE_ERROR] * 5 + [(200, {}, TOLD)]) as stub, ubo.Client(stub.url, timeout=0.2, retries=1, backoff=0.01) as client:
+        trial = ubo.Trial(client.study(1), TRIAL)
+        trial.tell(0.42)
+        assert trial.state == "completed" and trial.unsent_outcome is None
+        assert len(stub.requests) == 1 + 6
+        # A read timeout: the answer may still come, and telling again is harmless.
+        stub.replies = [(200, {}, TOLD)]
+        stub.delay = 0.5
+        threading.Timer(0.3, lambda: setattr(stub, "delay", 0.0)).start()
+        trial.tell(0.42)
+    assert trial.state == "completed"
+
+
+def test_a_tell_that_fails_leaves_the_trial_pending_with_its_outcome(caplog: pytest.LogCaptureFixture) -> None:
+    with Stub([OK_STUDY, STORAGE_ERROR]) as stub, fast_client(stub.url) as client:
+        trial = ubo.Trial(client.study(1), TRIAL)
+        with pytest.raises(ubo.ProblemError) as caught:
+            with trial:
+                trial.tell(0.42)
+        tells = [r[2] for r in stub.requests if r[1].endswith("/tell")]
+        assert tells == [{"outcome": {"kind": "quality", "value": 0.42}}] * 9, "retried 8 times, never abandoned"
+        assert trial.state == "pending" and trial.unsent_outcome == ubo.Outcome.quality(0.42)
+        assert "not delivered" in caplog.text
+        if hasattr(caught.value, "__notes__"):
+            assert "0.42" in caught.value.__notes__[0]
+        # Sent again once the server is back: delivered, and the outcome is no longer unsent.
+        stub.replies = [(200, {}, TOLD)]
+        trial.tell_outcome(trial.unsent_outcome)
+    assert trial.state == "completed" and trial.unsent_outcome is None

@@ -2,11 +2,18 @@
 
 The retry rule: a call marked retry-safe is sent again, after an exponential backoff with
 jitter, when the request got no answer because of a connection failure (refused, reset,
-closed before the answer, a connect timeout) or when the server answered 503 (an engine call
-that took too long, a server shutting down). A 503's ``Retry-After`` (seconds or an HTTP date)
-replaces the backoff, up to :data:`MAX_RETRY_AFTER`. A read timeout is not retried: the server
-may still be working on the call, and the timeout is the caller's bound on how long it waits.
-Calls that are not retry-safe are sent once.
+closed before the answer, a connect timeout) or when the server answered one of
+:data:`RETRIED_STATUSES` (503: an engine call that took too long, a server shutting down;
+408: the server's own request time limit; 500, 502, 504: a storage failure, a proxy in front
+of a server that restarts). A ``Retry-After`` (seconds or an HTTP date) replaces the backoff,
+up to :data:`MAX_RETRY_AFTER`. A read timeout is not retried: the server may still be working
+on the call, and the timeout is the caller's bound on how long it waits. Calls that are not
+retry-safe are sent once.
+
+A *patient* call (a tell: the result of an evaluation, which a failure would lose) is tried
+at least :data:`PATIENT_RETRIES` more times, about half a minute with the default backoff,
+read timeouts included: telling an outcome again is harmless (the server answers with the
+trial unchanged).
 """
 
 from __future__ import annotations
@@ -24,6 +31,12 @@ from ._version import __version__
 from .errors import ConnectionFailed, FieldError, ProblemError, UnexpectedResponse, problem_class
 
 PROBLEM_CONTENT_TYPE = "application/problem+json"
+
+RETRIED_STATUSES = frozenset({408, 429, 500, 502, 503, 504})
+"""The answers after which a retry-safe call is sent again."""
+
+PATIENT_RETRIES = 8
+"""The fewest retries of a patient call (a tell), whatever the client's ``retries``."""
 
 MAX_RETRY_AFTER = 60.0
 """The longest wait a ``Retry-After`` header is honoured for, in seconds."""
@@ -108,16 +121,19 @@ class Http:
         json_body: Any = None,
         params: Optional[Mapping[str, Any]] = None,
         retry_safe: bool,
+        patient: bool = False,
     ) -> httpx.Response:
-        """Sends a request, retrying as the module says; an error status raises
-        :class:`ProblemError`, no answer :class:`ConnectionFailed`."""
+        """Sends a request, retrying as the module says (``patient`` for tells); an error status
+        raises :class:`ProblemError`, no answer :class:`ConnectionFailed`."""
         attempt = 0
         url = f"{self.base_url}{path}"
+        retries = max(self.retries, PATIENT_RETRIES) if patient else self.retries
+        retried = _RETRIED_TRANSPORT_ERRORS + ((httpx.TimeoutException,) if patient else ())
         while True:
             try:
                 response = self._client.request(method, path, json=json_body, params=params)
             except httpx.TransportError as e:
-                if retry_safe and attempt < self.retries and isinstance(e, _RETRIED_TRANSPORT_ERRORS):
+                if retry_safe and attempt < retries and isinstance(e, retried):
                     time.sleep(self.delay(attempt))
                     attempt += 1
                     continue
@@ -128,7 +144,7 @@ class Http:
                     url=url,
                     attempts=attempt + 1,
                 ) from e
-            if response.status_code == 503 and retry_safe and attempt < self.retries:
+            if response.status_code in RETRIED_STATUSES and retry_safe and attempt < retries:
                 wait = parse_retry_after(response.headers.get("Retry-After"))
                 response.close()
                 time.sleep(min(wait, MAX_RETRY_AFTER) if wait is not None else self.delay(attempt))
@@ -146,9 +162,12 @@ class Http:
         json_body: Any = None,
         params: Optional[Mapping[str, Any]] = None,
         retry_safe: bool,
+        patient: bool = False,
     ) -> Any:
         """As :meth:`request`, the answer's JSON body decoded."""
-        response = self.request(method, path, json_body=json_body, params=params, retry_safe=retry_safe)
+        response = self.request(
+            method, path, json_body=json_body, params=params, retry_safe=retry_safe, patient=patient
+        )
         try:
             return response.json()
         except (json.JSONDecodeError, UnicodeDecodeError) as e:

@@ -11,7 +11,9 @@ The rule:
 - when the body raises :class:`ubo.Collision`, the collision is told and the exception is
   swallowed: it is the body's way of reporting an outcome;
 - when the body raises anything else (``KeyboardInterrupt`` included) while the trial is still
-  untold, the trial is abandoned and the exception propagates;
+  untold, the trial is abandoned and the exception propagates, unless a tell was tried and
+  failed (the trial's ``unsent_outcome``): then the trial is left pending, so that the outcome
+  can still be told (or the lease runs out), and the tell's error propagates;
 - when the body ends without telling the trial, the trial is abandoned too (a warning is
   logged): a trial the client gave up on should go back to the study at once rather than hold
   its point until the lease runs out.
@@ -115,6 +117,14 @@ class Lease:
             self.trial.tell(collision=exc.contacts)
             return True
         if self.trial.state != "pending":
+            return False
+        if self.trial.unsent_outcome is not None:
+            log.error(
+                "trial %s: its outcome %s was not delivered; the trial is left pending (not abandoned): "
+                "send it again with trial.tell_outcome(trial.unsent_outcome)",
+                self.trial.id,
+                self.trial.unsent_outcome.to_json(),
+            )
             return False
         if exc is None:
             log.warning("trial %s: the leased block ended without a tell; abandoning it", self.trial.id)

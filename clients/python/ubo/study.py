@@ -31,7 +31,7 @@ from typing import (
 
 from ._http import Http, query
 from ._lease import Lease
-from .errors import Collision, ConflictError, UnexpectedResponse
+from .errors import Collision, ConflictError, UboError, UnexpectedResponse
 from .types import TRIAL_STATES, Best, Outcome, Parameter, Point, Prediction, Progress, parse_time
 
 if TYPE_CHECKING:
@@ -91,10 +91,13 @@ class Trial:
     """Until when the trial is held (pending trials only); a heartbeat extends it."""
     resumed: bool
     """True when ask gave this trial back because its ``client_id`` still held it."""
+    unsent_outcome: Optional[Outcome]
+    """An outcome a tell could not deliver (see :meth:`tell_outcome`), ``None`` otherwise."""
 
     def __init__(self, study: "Study", raw: Mapping[str, Any], *, resumed: bool = False) -> None:
         self.study = study
         self.resumed = resumed
+        self.unsent_outcome = None
         self._lease: Optional[Lease] = None
         self._lock = threading.Lock()
         self._update(raw)
@@ -153,12 +156,23 @@ class Trial:
         return self._update(self.study._http.json("GET", self._path, retry_safe=True))
 
     def tell_outcome(self, outcome: Outcome) -> "Trial":
-        """Tells an :class:`Outcome` (retried: telling the outcome a trial already has answers
-        with the trial unchanged; a different one raises :class:`ubo.ConflictError`,
-        ``outcome-conflict``). A trial whose lease ran out may still be told."""
-        raw = self.study._http.json(
-            "POST", f"{self._path}/tell", json_body={"outcome": outcome.to_json()}, retry_safe=True
-        )
+        """Tells an :class:`Outcome` (retried patiently, see :mod:`ubo._http`: telling the
+        outcome a trial already has answers with the trial unchanged; a different one raises
+        :class:`ubo.ConflictError`, ``outcome-conflict``). A trial whose lease ran out may still
+        be told. When the tell fails all the same, the outcome stays in :attr:`unsent_outcome`
+        (cleared by a tell that arrives) and a leased block does not abandon the trial, so the
+        evaluation is not lost: ``trial.tell_outcome(trial.unsent_outcome)`` sends it again."""
+        try:
+            raw = self.study._http.json(
+                "POST", f"{self._path}/tell", json_body={"outcome": outcome.to_json()}, retry_safe=True, patient=True
+            )
+        except UboError as e:
+            if outcome.kind != "abandoned":
+                self.unsent_outcome = outcome
+                if hasattr(e, "add_note"):  # Python 3.11+: the outcome shows in the traceback
+                    e.add_note(f"trial {self.id}: outcome {outcome.to_json()} not delivered; the trial is left pending")
+            raise
+        self.unsent_outcome = None
         return self._update(raw)
 
     def tell(self, quality: Optional[float] = None, *, collision: Optional[int] = None) -> "Trial":
@@ -402,7 +416,9 @@ class Study:
         unless it is an instance of ``catch``: then the run goes on. ``KeyboardInterrupt``
         abandons the trial and propagates. ``callback(trial)`` runs after each tell. With a
         ``client_id`` the asks are retried, and a restarted run first gets the trials that
-        client still holds.
+        client still holds. A tell that fails after its retries stops the run with its error,
+        the trial left pending rather than abandoned (the outcome is in the error's notes and
+        the log): with a ``client_id`` the next run gets that trial back.
         """
         if n_trials is not None and n_trials < 0:
             raise ValueError(f"n_trials must be >= 0, got {n_trials}")
