@@ -383,3 +383,72 @@ fn suggestions_stay_in_the_cube_when_the_noise_is_as_wide_as_it() {
         );
     }
 }
+
+/// Predictions and incumbents over more than one batch of points ask the stop between batches
+/// (a predict of 1,000 points once ran to its end however long it took): a call stopped at
+/// any of its checks fails, and the same call again, on the engine or restored from its stored
+/// chain, gives the bits of a call never stopped.
+#[test]
+fn predictions_and_incumbents_stop_between_batches_and_keep_their_bits() {
+    use ubo::study::Hyperparameters;
+    let data = observations(150);
+    let points: Vec<Vec<f64>> = (0..200)
+        .map(|i| vec![(i as f64 * 0.13) % 1.0, (i as f64 * 0.29) % 1.0])
+        .collect();
+    let mut s = settings(6);
+    s.hyperparameters = Hyperparameters::Mcmc {
+        particles: 3,
+        burn_in: 4,
+        sweeps: 1,
+    };
+    let counted = |call: &dyn Fn(&mut Engine)| {
+        let checks = Arc::new(AtomicUsize::new(0));
+        let mut engine = Engine::new(2, s.clone()).unwrap();
+        let counter = checks.clone();
+        engine.set_stop(Arc::new(move || {
+            counter.fetch_add(1, Ordering::Relaxed);
+            false
+        }));
+        call(&mut engine);
+        checks.load(Ordering::Relaxed)
+    };
+    let predict_checks = counted(&|e| drop(e.predict(&data, &points).unwrap()));
+    let incumbent_checks = counted(&|e| drop(e.incumbents(&data).unwrap()));
+    // 200 points are four batches of 64 or fewer: three checks between them.
+    assert_eq!(predict_checks - incumbent_checks, 3);
+    let expected = Engine::new(2, s.clone())
+        .unwrap()
+        .predict(&data, &points)
+        .unwrap();
+    let expected_best = Engine::new(2, s.clone())
+        .unwrap()
+        .incumbents(&data)
+        .unwrap();
+    for k in 0..predict_checks {
+        let mut engine = Engine::new(2, s.clone()).unwrap();
+        engine.set_stop(stopping_at(k));
+        assert!(
+            engine.predict(&data, &points).is_err(),
+            "stopped at check {k}"
+        );
+        let stored = engine.chain_state().cloned();
+        engine.set_stop(Arc::new(|| false));
+        assert_eq!(
+            engine.predict(&data, &points).unwrap(),
+            expected,
+            "check {k}"
+        );
+        let mut restored = Engine::restore(2, s.clone(), stored.clone()).unwrap();
+        assert_eq!(
+            restored.incumbents(&data).unwrap(),
+            expected_best,
+            "check {k}"
+        );
+        let mut restored = Engine::restore(2, s.clone(), stored).unwrap();
+        assert_eq!(
+            restored.predict(&data, &points).unwrap(),
+            expected,
+            "check {k}"
+        );
+    }
+}

@@ -333,3 +333,29 @@ async fn a_stored_study_is_benchmarked_from_the_database_a_server_left(backend: 
     let stderr = String::from_utf8_lossy(&beyond.stderr);
     assert!(stderr.contains("fewer than 9"), "{stderr}");
 }
+
+/// One server per SQLite file: a second `ubo serve` on a file another server is serving
+/// refuses to start (two would hand out the same trials) and the first serves on; once the
+/// first is killed, its lock is gone with it and a new server starts.
+#[tokio::test]
+async fn a_second_server_on_a_sqlite_file_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = Backend::Sqlite.fresh_db(dir.path()).await;
+    let first = Binary::start(&db, &[]).await;
+    let s: Study = first.post("/v1/studies", study_body("one server")).await;
+    let refused = Command::new(env!("CARGO_BIN_EXE_ubo"))
+        .args(["serve", "--addr", "127.0.0.1:0", "--db"])
+        .arg(&db)
+        .output()
+        .unwrap();
+    assert!(!refused.status.success());
+    let message = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        message.contains("another ubo server is serving"),
+        "{message}"
+    );
+    let _: Study = first.get(&format!("/v1/studies/{}", s.id)).await;
+    first.kill();
+    let second = Binary::start(&db, &[]).await;
+    let _: Study = second.get(&format!("/v1/studies/{}", s.id)).await;
+}

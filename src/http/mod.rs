@@ -200,6 +200,7 @@ pub async fn serve(
     config: ServerConfig,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
+    let _serving = config.db.serve_lock()?;
     let db = Db::open(&config.db, config.durability).await?;
     if let Some(secret) = &config.bootstrap_token {
         anyhow::ensure!(

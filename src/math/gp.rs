@@ -669,7 +669,11 @@ mod tests {
             let cols: Vec<usize> = (0..3).filter(|&j| j != c).collect();
             let minor = m[rows[0]][cols[0]] * m[rows[1]][cols[1]]
                 - m[rows[0]][cols[1]] * m[rows[1]][cols[0]];
-            if (r + c) % 2 == 0 { minor } else { -minor }
+            if (r + c).is_multiple_of(2) {
+                minor
+            } else {
+                -minor
+            }
         };
         let inv: Vec<Vec<f64>> = (0..3)
             .map(|i| (0..3).map(|j| cof(j, i) / det).collect())

@@ -59,6 +59,15 @@ pub enum Location {
 }
 
 impl Location {
+    /// Makes the database this process's to serve: a SQLite file gets its [`sqlite::ServerLock`]
+    /// (refused while another server holds it); PostgreSQL needs none (any number of servers).
+    pub fn serve_lock(&self) -> std::io::Result<Option<sqlite::ServerLock>> {
+        match self {
+            Self::Sqlite(path) => sqlite::ServerLock::take(path).map(Some),
+            Self::Postgres(_) => Ok(None),
+        }
+    }
+
     /// `postgres://...` and `postgresql://...` name a PostgreSQL database; `sqlite:PATH`,
     /// `sqlite://PATH` and anything else a SQLite file.
     pub fn parse(text: &str) -> Self {

@@ -7,7 +7,7 @@ pub fn encode(point: &[f64]) -> Vec<u8> {
 }
 
 pub fn decode(blob: &[u8]) -> Result<Vec<f64>> {
-    if blob.len() % 8 != 0 {
+    if !blob.len().is_multiple_of(8) {
         return Err(StorageError::Corrupt(format!(
             "point blob of {} bytes",
             blob.len()

@@ -10,6 +10,42 @@ use sqlx::{Sqlite, SqlitePool, Transaction};
 use super::{Durability, Held, Result, StorageError, StudyLock};
 use crate::study::Id;
 
+/// The lock that makes a SQLite file one server's: an exclusive advisory lock (`flock`) on
+/// `<file>.lock`, held while the server runs and released when it stops or dies (the file
+/// stays; a later server locks it again). A study's engine calls are serialised only inside
+/// one process, so two servers on one file would hand out the same trials.
+#[derive(Debug)]
+pub struct ServerLock {
+    _file: std::fs::File,
+}
+
+impl ServerLock {
+    /// Takes the lock of the database file `path`; `WouldBlock` says which server holds it.
+    pub fn take(path: &Path) -> std::io::Result<Self> {
+        let mut name = path.as_os_str().to_owned();
+        name.push(".lock");
+        let lock_path = std::path::PathBuf::from(name);
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&lock_path)?;
+        match file.try_lock() {
+            Ok(()) => Ok(Self { _file: file }),
+            Err(std::fs::TryLockError::WouldBlock) => Err(std::io::Error::new(
+                std::io::ErrorKind::WouldBlock,
+                format!(
+                    "another ubo server is serving {} (it holds {}): one server per SQLite \
+                     file; for several, use PostgreSQL",
+                    path.display(),
+                    lock_path.display()
+                ),
+            )),
+            Err(std::fs::TryLockError::Error(e)) => Err(e),
+        }
+    }
+}
+
 /// A read pool and a single-connection write pool on one file.
 #[derive(Clone, Debug)]
 pub struct Pools {

@@ -475,16 +475,24 @@ impl Engine {
         x
     }
 
-    /// Both incumbents for these observations (none when there are none).
+    /// Both incumbents for these observations (none when there are none). A call that a stop
+    /// fails keeps its completed work as [`Self::suggest`] does.
     pub fn incumbents(&mut self, observations: &[Observation]) -> Result<Incumbents, EngineError> {
         if observations.is_empty() {
             return Ok(Incumbents::default());
         }
-        Ok(self.fit(observations)?.incumbents.clone())
+        let before = self.chain.clone();
+        let incumbents = self.fit(observations).map(|f| f.incumbents.clone());
+        if incumbents.is_err() {
+            self.set_aside_fit_of_failed_call(before);
+        }
+        incumbents
     }
 
-    /// The mixture's mean, standard deviation, EI and UEI at `points` (raw target scale).
-    /// Without observations there is no model and the result is empty.
+    /// The mixture's mean, standard deviation, EI and UEI at `points` (raw target scale), the
+    /// stop asked between batches of points. Without observations there is no model and the
+    /// result is empty. A call that a stop fails keeps its completed work as
+    /// [`Self::suggest`] does.
     pub fn predict(
         &mut self,
         observations: &[Observation],
@@ -493,27 +501,38 @@ impl Engine {
         if observations.is_empty() || points.is_empty() {
             return Ok(Vec::new());
         }
-        let sigma = self.sigma.clone();
+        let before = self.chain.clone();
+        let predictions = self.predict_fitted(observations, points);
+        if predictions.is_err() {
+            self.set_aside_fit_of_failed_call(before);
+        }
+        predictions
+    }
+
+    fn predict_fitted(
+        &mut self,
+        observations: &[Observation],
+        points: &[Vec<f64>],
+    ) -> Result<Vec<Prediction>, EngineError> {
+        let (sigma, stop) = (self.sigma.clone(), self.stop.clone());
         let fitted = self.fit(observations)?;
         let pts = to_matrix(points, fitted.x.ncols());
         let Standardisation { mean, scale } = fitted.standardisation;
-        let (mu, var) = fitted.mixture.predict(pts.as_ref());
-        let ei = fitted
-            .mixture
-            .expected_improvement(pts.as_ref(), fitted.improvement_target);
-        let uei = fitted.mixture.unscented_expected_improvement(
-            pts.as_ref(),
-            &sigma,
-            fitted.improvement_target,
-        );
-        Ok((0..points.len())
-            .map(|j| Prediction {
-                mean: mean + scale * mu[j],
-                std: scale * var[j].sqrt(),
-                ei: scale * ei[j],
-                uei: scale * uei[j],
-            })
-            .collect())
+        let target = fitted.improvement_target;
+        let mixture = &fitted.mixture;
+        in_batches(pts.as_ref(), &stop, |rows| {
+            let (mu, var) = mixture.predict(rows);
+            let ei = mixture.expected_improvement(rows, target);
+            let uei = mixture.unscented_expected_improvement(rows, &sigma, target);
+            (0..rows.nrows())
+                .map(|j| Prediction {
+                    mean: mean + scale * mu[j],
+                    std: scale * var[j].sqrt(),
+                    ei: scale * ei[j],
+                    uei: scale * uei[j],
+                })
+                .collect()
+        })
     }
 
     /// The maximiser of the strategy's acquisition, given fantasies at `chosen`, outside the
@@ -698,7 +717,9 @@ impl Engine {
         let observed_best = argmax(&raw);
         let u = {
             let _stage = stage_span!(stage::INCUMBENTS);
-            mixture.unscented_mean(x.as_ref(), &self.sigma)
+            in_batches(x.as_ref(), &self.stop, |rows| {
+                mixture.unscented_mean(rows, &self.sigma)
+            })?
         };
         let unscented_best = argmax(&u);
         let incumbents = Incumbents {
@@ -920,6 +941,32 @@ impl Conditioned<'_> {
     fn mixture_of(&self, thetas: &[Vec<f64>]) -> Result<Mixture, EngineError> {
         Self::mixture(thetas.par_iter().map(|t| self.fit(t)).collect())
     }
+}
+
+/// Points per batch of a long prediction (the incumbents' unscented means, a predict request):
+/// the stop is asked between batches. A point's prediction does not depend on the rows
+/// predicted with it (see `GaussianProcess::predict_blocks`), so batches keep the bits of one
+/// call.
+const STOP_CHECK_POINTS: usize = 64;
+
+/// `predict` over the rows of `points`, [`STOP_CHECK_POINTS`] at a time, failing with
+/// [`EngineError::Interrupted`] when `stop` answers true before a batch after the first.
+fn in_batches<T>(
+    points: MatRef<'_, f64>,
+    stop: &Stop,
+    mut predict: impl FnMut(MatRef<'_, f64>) -> Vec<T>,
+) -> Result<Vec<T>, EngineError> {
+    let n = points.nrows();
+    let mut out = Vec::with_capacity(n);
+    for start in (0..n).step_by(STOP_CHECK_POINTS) {
+        if start > 0 && stop() {
+            return Err(EngineError::Interrupted);
+        }
+        out.extend(predict(
+            points.subrows(start, STOP_CHECK_POINTS.min(n - start)),
+        ));
+    }
+    Ok(out)
 }
 
 /// Mean and standard deviation of the outputs; a constant data set keeps scale 1.

@@ -191,12 +191,17 @@ impl Space {
             .collect()
     }
 
-    /// Maps a unit-cube point to user units.
+    /// Maps a unit-cube point to user units, low + u (high - low); `high` where that sum
+    /// rounds to infinity (bounds near the largest float), which JSON cannot carry. (Finite
+    /// sums are kept as they are, even an ulp past `high`: the stored trials' bits stay.)
     pub fn from_unit(&self, unit: &[f64]) -> Vec<f64> {
         self.parameters
             .iter()
             .zip(unit)
-            .map(|(p, &u)| p.low + u.clamp(0.0, 1.0) * (p.high - p.low))
+            .map(|(p, &u)| {
+                let x = p.low + u.clamp(0.0, 1.0) * (p.high - p.low);
+                if x.is_finite() { x } else { p.high }
+            })
             .collect()
     }
 
@@ -238,6 +243,24 @@ mod tests {
         assert!((u[0] - 0.5).abs() < 1e-12 && (u[1] - 0.25).abs() < 1e-12);
         let back = s.from_unit(&u);
         assert!((back[0]).abs() < 1e-12 && (back[1] - 0.025).abs() < 1e-12);
+    }
+
+    #[test]
+    fn points_near_the_largest_float_stay_within_their_bounds() {
+        let (low, high) = (6.169_587_656_864_476e307, f64::MAX);
+        let s = Space::new(vec![Parameter {
+            name: "x".into(),
+            low,
+            high,
+        }])
+        .unwrap();
+        assert!(
+            !(low + (high - low)).is_finite(),
+            "the sum itself overflows"
+        );
+        assert_eq!(s.from_unit(&[1.0]), vec![high]);
+        let back = s.from_unit(&s.to_unit(&[high]).unwrap());
+        assert!(back[0].is_finite() && (low..=high).contains(&back[0]));
     }
 
     #[test]
