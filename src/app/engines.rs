@@ -73,6 +73,11 @@ impl EngineSlot {
         self.logged = None;
     }
 
+    /// About the bytes the slot's engine keeps (see [`Engine::heap_bytes`]).
+    pub fn heap_bytes(&self) -> usize {
+        self.engine.as_ref().map_or(0, Engine::heap_bytes)
+    }
+
     /// Marks the study deleted: later calls through this slot find no study.
     pub fn mark_deleted(&mut self) {
         self.reset();
@@ -261,10 +266,17 @@ fn panic_message(error: tokio::task::JoinError) -> String {
 /// suggestions do not change). One engine at n = 160 with 10 particles holds about 2.5 MB.
 pub const ENGINE_POOL_CAPACITY: usize = 128;
 
+/// The bytes the idle engines may keep together; beyond this the least recently used idle ones
+/// are dropped too. The largest engine a study can make (1,000 trials, 64 particles) holds
+/// about 256 MB, so 128 of them would need 32 GB; this keeps eight such, or hundreds of
+/// ordinary ones.
+pub const ENGINE_POOL_BYTES: usize = 2 << 30;
+
 /// The engine slots of the studies used recently.
 pub struct EnginePool {
     slots: Mutex<Slots>,
     capacity: usize,
+    bytes: usize,
 }
 
 #[derive(Default)]
@@ -281,11 +293,17 @@ impl Default for EnginePool {
 }
 
 impl EnginePool {
-    /// A cache keeping at most `capacity` idle engines.
+    /// A cache keeping at most `capacity` idle engines, of at most [`ENGINE_POOL_BYTES`].
     pub fn with_capacity(capacity: usize) -> Self {
+        Self::with_limits(capacity, ENGINE_POOL_BYTES)
+    }
+
+    /// A cache keeping at most `capacity` idle engines, holding at most `bytes` together.
+    pub fn with_limits(capacity: usize, bytes: usize) -> Self {
         Self {
             slots: Mutex::new(Slots::default()),
             capacity: capacity.max(1),
+            bytes,
         }
     }
 
@@ -297,9 +315,7 @@ impl EnginePool {
         let entry = slots.by_study.entry(study).or_default();
         entry.1 = tick;
         let slot = entry.0.clone();
-        if slots.by_study.len() > self.capacity {
-            slots.evict_idle(self.capacity);
-        }
+        slots.evict_idle(self.capacity, self.bytes);
         slot
     }
 
@@ -323,19 +339,29 @@ impl EnginePool {
 }
 
 impl Slots {
-    /// Drops least recently used slots nobody holds until at most `capacity` remain (slots in
-    /// use stay, so a request never loses its engine mid-call).
-    fn evict_idle(&mut self, capacity: usize) {
-        let mut idle: Vec<(u64, Id)> = self
+    /// Drops least recently used slots nobody holds until at most `capacity` remain and the
+    /// idle engines hold at most `bytes` (slots in use stay, so a request never loses its
+    /// engine mid-call).
+    fn evict_idle(&mut self, capacity: usize, bytes: usize) {
+        let mut idle: Vec<(u64, Id, usize)> = self
             .by_study
             .iter()
             .filter(|(_, (slot, _))| Arc::strong_count(slot) == 1)
-            .map(|(id, (_, tick))| (*tick, *id))
+            .filter_map(|(id, (slot, tick))| {
+                let held = slot.try_lock().ok()?.heap_bytes();
+                Some((*tick, *id, held))
+            })
             .collect();
         idle.sort_unstable();
-        let excess = self.by_study.len().saturating_sub(capacity);
-        for (_, id) in idle.into_iter().take(excess) {
+        let mut count = self.by_study.len();
+        let mut held: usize = idle.iter().map(|(_, _, b)| b).sum();
+        for (_, id, bytes_of) in idle {
+            if count <= capacity && held <= bytes {
+                break;
+            }
             self.by_study.remove(&id);
+            count -= 1;
+            held -= bytes_of;
         }
     }
 }
@@ -360,5 +386,39 @@ mod tests {
         let mut ids: Vec<Id> = slots.by_study.keys().copied().collect();
         ids.sort_unstable();
         assert_eq!(ids, vec![3, 4]);
+    }
+
+    #[test]
+    fn idle_engines_beyond_the_byte_budget_are_dropped() {
+        use crate::study::{EngineSettings, Observation, Strategy};
+        let fitted = || {
+            let observations: Vec<Observation> = (0..30)
+                .map(|i| {
+                    let x = vec![(i as f64 * 0.37) % 1.0, (i as f64 * 0.61) % 1.0];
+                    let y = (6.0 * x[0]).sin() + x[1];
+                    Observation { x, y }
+                })
+                .collect();
+            let mut engine = Engine::new(2, EngineSettings::paper(2, Strategy::Ubo, 1)).unwrap();
+            engine.incumbents(&observations).unwrap();
+            engine
+        };
+        let size = fitted().heap_bytes();
+        // Ten particles' packed factors of 30 observations, at least.
+        assert!(size >= 10 * 30 * 31 / 2 * 8, "{size}");
+        let pool = EnginePool::with_limits(100, 2 * size + size / 2);
+        for id in 1..=3 {
+            pool.slot(id).try_lock().unwrap().engine = Some(fitted());
+        }
+        assert_eq!(
+            pool.len(),
+            3,
+            "two idle engines are within two and a half engines' bytes"
+        );
+        drop(pool.slot(4)); // three idle engines are over the budget: the oldest goes
+        let slots = pool.slots.lock().unwrap();
+        let mut ids: Vec<Id> = slots.by_study.keys().copied().collect();
+        ids.sort_unstable();
+        assert_eq!(ids, vec![2, 3, 4]);
     }
 }

@@ -278,6 +278,11 @@ impl GaussianProcess {
         &self.kernel
     }
 
+    /// The bytes its arrays hold (the packed factor, n (n + 1) / 2 numbers, dominates).
+    pub fn heap_bytes(&self) -> usize {
+        (self.x_scaled.len() + self.chol_rows.len() + self.alpha.len()) * size_of::<f64>()
+    }
+
     pub fn log_likelihood(&self) -> f64 {
         self.log_likelihood
     }

@@ -25,6 +25,11 @@ impl Mixture {
         (!particles.is_empty()).then_some(Self { particles })
     }
 
+    /// The bytes its GPs hold.
+    pub fn heap_bytes(&self) -> usize {
+        self.particles.iter().map(GaussianProcess::heap_bytes).sum()
+    }
+
     pub fn particles(&self) -> &[GaussianProcess] {
         &self.particles
     }

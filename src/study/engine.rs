@@ -352,6 +352,14 @@ impl Engine {
         &self.design
     }
 
+    /// About the bytes the engine keeps between calls: its fitted model (one Cholesky factor
+    /// per particle, so m n^2 / 2 numbers) and its inputs.
+    pub fn heap_bytes(&self) -> usize {
+        self.fitted.as_ref().map_or(0, |f| {
+            f.mixture.heap_bytes() + (f.x.nrows() * f.x.ncols() + f.y.len()) * size_of::<f64>()
+        })
+    }
+
     /// The chain state to persist after a call that refitted the model, or that a stop failed
     /// part-way through a fit.
     pub fn chain_state(&self) -> Option<&ChainState> {
