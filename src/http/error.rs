@@ -68,6 +68,10 @@ pub enum ApiError {
     OriginNotAllowed(String),
     #[error("{0}")]
     RequestTimeout(String),
+    /// The server did not answer within its `--request-timeout` (the request waited behind
+    /// others too long): a server-side condition, unlike the client's slow body of 408.
+    #[error("{0}")]
+    AnswerTimeout(String),
 }
 
 impl ApiError {
@@ -105,7 +109,7 @@ impl ApiError {
             | ApiError::Forbidden(_) => StatusCode::FORBIDDEN,
             ApiError::Unauthorized(_) => StatusCode::UNAUTHORIZED,
             ApiError::RequestTimeout(_) => StatusCode::REQUEST_TIMEOUT,
-            ApiError::EngineTimeout(_) | ApiError::ShuttingDown(_) => {
+            ApiError::EngineTimeout(_) | ApiError::ShuttingDown(_) | ApiError::AnswerTimeout(_) => {
                 StatusCode::SERVICE_UNAVAILABLE
             }
             ApiError::Storage(_) | ApiError::Engine(_) => StatusCode::INTERNAL_SERVER_ERROR,
@@ -144,6 +148,7 @@ impl ApiError {
             ApiError::HostNotAllowed(_) => ("host-not-allowed", "Host not allowed"),
             ApiError::OriginNotAllowed(_) => ("origin-not-allowed", "Origin not allowed"),
             ApiError::RequestTimeout(_) => ("request-timeout", "Request too slow"),
+            ApiError::AnswerTimeout(_) => ("answer-timeout", "Not answered in time"),
         }
     }
 
@@ -333,8 +338,11 @@ fn framework_problem(
         StatusCode::PAYLOAD_TOO_LARGE => ApiError::PayloadTooLarge {
             limit: super::BODY_LIMIT,
         },
-        StatusCode::REQUEST_TIMEOUT => ApiError::RequestTimeout(format!(
-            "{method} {path} was not answered within the server's request timeout"
+        // Only the request-timeout layer answers 503 without a problem body.
+        StatusCode::SERVICE_UNAVAILABLE => ApiError::AnswerTimeout(format!(
+            "{method} {path} was not answered within the server's --request-timeout (it waited \
+             behind other calls on the same study); it may still have taken effect: retry a \
+             read, a tell or an ask with a client_id, and check before repeating anything else"
         )),
         _ => {
             let text = String::from_utf8_lossy(body);
@@ -359,4 +367,29 @@ fn framework_problem(
     let mut problem = error.problem();
     problem.status = status.as_u16();
     problem
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_request_timeouts_503_is_the_servers_answer_timeout_and_a_slow_body_the_clients() {
+        let headers = axum::http::HeaderMap::new();
+        let path = "/v1/studies/1/ask";
+        let late = framework_problem(
+            StatusCode::SERVICE_UNAVAILABLE,
+            &axum::http::Method::POST,
+            path,
+            &headers,
+            b"",
+        );
+        assert_eq!(
+            (late.kind.as_str(), late.status),
+            ("/problems/answer-timeout", 503)
+        );
+        assert!(late.detail.contains("--request-timeout"), "{}", late.detail);
+        let slow = ApiError::RequestTimeout("the request body did not arrive".into());
+        assert_eq!(slow.status(), StatusCode::REQUEST_TIMEOUT);
+    }
 }

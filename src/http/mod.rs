@@ -127,7 +127,7 @@ pub fn router(state: AppState) -> Router {
             deadline::stamp,
         ))
         .layer(TimeoutLayer::with_status_code(
-            axum::http::StatusCode::REQUEST_TIMEOUT,
+            axum::http::StatusCode::SERVICE_UNAVAILABLE,
             state.limits.request_timeout,
         ))
         .layer(middleware::from_fn_with_state(state.clone(), access::guard))

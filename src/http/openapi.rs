@@ -145,9 +145,11 @@ fn add_problems(operation: &mut Operation, has_path_params: bool, guarded: bool)
     if ENGINE_OPERATIONS.contains(&operation.operation_id.as_deref().unwrap_or_default()) {
         statuses.push((
             "503",
-            "The engine ran past --engine-timeout (engine-timeout) or the server is shutting \
-             down (shutting-down); no trial was stored (a model fit's completed sweeps may \
-             have been: the detail says), retry",
+            "The engine ran past --engine-timeout or what its request had left of \
+             --request-timeout (engine-timeout), or the server is shutting down \
+             (shutting-down); no trial was stored (a model fit's completed sweeps may have \
+             been: the detail says), retry. Or the request waited behind other calls past \
+             --request-timeout (answer-timeout): it may still have taken effect",
         ));
     }
     statuses.push(("500", "Storage or engine failure"));

@@ -3,9 +3,9 @@
 The retry rule: a call marked retry-safe is sent again, after an exponential backoff with
 jitter, when the request got no answer because of a connection failure (refused, reset,
 closed before the answer, a connect timeout) or when the server answered one of
-:data:`RETRIED_STATUSES` (503: an engine call that took too long, a server shutting down;
-408: the server's own request time limit; 500, 502, 504: a storage failure, a proxy in front
-of a server that restarts). A ``Retry-After`` (seconds or an HTTP date) replaces the backoff,
+:data:`RETRIED_STATUSES` (503: an engine call that took too long, a call not answered
+within the server's request time limit, a server shutting down; 408, 429; 500, 502, 504: a
+storage failure, a proxy in front of a server that restarts). A ``Retry-After`` (seconds or an HTTP date) replaces the backoff,
 up to :data:`MAX_RETRY_AFTER`. A read timeout is not retried: the server may still be working
 on the call, and the timeout is the caller's bound on how long it waits. Calls that are not
 retry-safe are sent once.
