@@ -21,14 +21,14 @@
 //!
 //! Every failed call is an [`Error`]; a server's RFC 9457 problem body is decoded into
 //! [`Error::Problem`]. Calls that are safe to repeat are repeated when they get no answer or a
-//! 503 (see [`RetryPolicy`]).
+//! 503 or another transient failure, tells longest (see [`RetryPolicy`]).
 
 mod retry;
 
 use std::time::Duration;
 
-pub use retry::{MAX_RETRY_AFTER, RetryPolicy};
-use retry::{Repeat, no_answer, retry_after};
+pub use retry::{MAX_RETRY_AFTER, PATIENT_RETRIES, RetryPolicy};
+use retry::{RETRIED_STATUSES, Repeat, repeated_after, retry_after};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 pub use ubo_wire as wire;
@@ -321,7 +321,7 @@ impl Client {
     /// Tells a trial's outcome.
     pub async fn tell(&self, study: Id, trial: Id, outcome: Outcome) -> Result<Trial> {
         let path = format!("/v1/studies/{study}/trials/{trial}/tell");
-        self.post_as(&path, &TellRequest { outcome }, Repeat::Safe)
+        self.post_as(&path, &TellRequest { outcome }, Repeat::Patient)
             .await
     }
 
@@ -440,8 +440,9 @@ impl Client {
         decode("POST", path, response).await
     }
 
-    /// Sends `request`; a [`Repeat::Safe`] call is sent again by the retry policy when it got no
-    /// answer or a 503 (the last try's answer or error is the result).
+    /// Sends `request`; a call that is safe to repeat is sent again by the retry policy when it
+    /// got no answer or one of the retried statuses (the last try's answer or error is the
+    /// result).
     async fn send(
         &self,
         method: &'static str,
@@ -449,10 +450,7 @@ impl Client {
         request: reqwest::RequestBuilder,
         repeat: Repeat,
     ) -> Result<reqwest::Response> {
-        let tries = match repeat {
-            Repeat::Safe => 1 + self.retry.retries,
-            Repeat::Once => 1,
-        };
+        let tries = self.retry.tries(repeat);
         let mut request = Some(request);
         let mut attempt = 1;
         loop {
@@ -466,11 +464,11 @@ impl Client {
                 None => request.take().expect("the last try has the request"),
             };
             let retry_after = match this_try.send().await {
-                Ok(response) if !last && response.status().as_u16() == 503 => {
+                Ok(response) if !last && RETRIED_STATUSES.contains(&response.status().as_u16()) => {
                     retry_after(&response)
                 }
                 Ok(response) => return Ok(response),
-                Err(e) if !last && no_answer(&e) => None,
+                Err(e) if !last && repeated_after(&e, repeat) => None,
                 Err(source) => {
                     return Err(Error::Transport {
                         method,

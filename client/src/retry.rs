@@ -5,8 +5,12 @@ use std::time::Duration;
 
 /// How a client repeats the calls that are safe to repeat (see [`crate::Client::with_retries`]).
 /// A call is repeated when it got no answer (connection refused, reset or closed before the
-/// answer, connect timeout) or a 503 (`engine-timeout`, `shutting-down`); a read timeout is
-/// not repeated, since the server may still be working on the call.
+/// answer, connect timeout) or one of [`RETRIED_STATUSES`] (503 `engine-timeout`,
+/// `answer-timeout`, `shutting-down`; 500 `storage-error`; a proxy's 502 or 504 while a
+/// server restarts); a read timeout is not repeated, since the server may still be working on
+/// the call. A tell, which carries an evaluation a failure would lose, is repeated at least
+/// [`PATIENT_RETRIES`] times (unless `retries` is 0), read timeouts included: the same outcome
+/// told again leaves the trial as it is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct RetryPolicy {
     /// Tries after the first; 0 sends every call once.
@@ -31,6 +35,12 @@ impl Default for RetryPolicy {
 /// The longest `Retry-After` a client waits for.
 pub const MAX_RETRY_AFTER: Duration = Duration::from_secs(60);
 
+/// The answers after which a safe call is repeated.
+pub const RETRIED_STATUSES: [u16; 6] = [408, 429, 500, 502, 503, 504];
+
+/// The fewest repeats of a tell (about half a minute with the default backoff).
+pub const PATIENT_RETRIES: u32 = 8;
+
 impl RetryPolicy {
     /// Every call sent once.
     pub const NEVER: RetryPolicy = RetryPolicy {
@@ -38,6 +48,16 @@ impl RetryPolicy {
         backoff: Duration::ZERO,
         max_backoff: Duration::ZERO,
     };
+
+    /// How many times a call is sent at most.
+    pub(crate) fn tries(&self, repeat: Repeat) -> u32 {
+        1 + match repeat {
+            Repeat::Once => 0,
+            Repeat::Safe => self.retries,
+            Repeat::Patient if self.retries == 0 => 0,
+            Repeat::Patient => self.retries.max(PATIENT_RETRIES),
+        }
+    }
 
     /// The pause after failed try number `attempt` (1 for the first): a 503's `Retry-After`
     /// (in seconds, at most [`MAX_RETRY_AFTER`]) when the server sent one, otherwise
@@ -63,12 +83,19 @@ pub(crate) enum Repeat {
     Safe,
     /// Study and token creation, imports, deletions, asks without a `client_id`.
     Once,
+    /// Tells: safe, and repeated longer, read timeouts included (see [`RetryPolicy`]).
+    Patient,
 }
 
-/// Whether a transport error means that no answer came, so that repeating a safe call cannot
-/// do the call twice on a server that was still working on it (a read timeout is not one).
-pub(crate) fn no_answer(error: &reqwest::Error) -> bool {
-    error.is_connect() || (error.is_request() && !error.is_timeout())
+/// Whether a transport error is one after which the call is repeated: no answer came, so
+/// that repeating a safe call cannot do the call twice on a server that was still working on
+/// it (a read timeout is not one), or any failure of a patient call.
+pub(crate) fn repeated_after(error: &reqwest::Error, repeat: Repeat) -> bool {
+    match repeat {
+        Repeat::Once => false,
+        Repeat::Safe => error.is_connect() || (error.is_request() && !error.is_timeout()),
+        Repeat::Patient => error.is_connect() || error.is_request() || error.is_timeout(),
+    }
 }
 
 /// A `Retry-After: <seconds>` header's wait (HTTP dates are not read: the backoff applies).
@@ -80,6 +107,20 @@ pub(crate) fn retry_after(response: &reqwest::Response) -> Option<Duration> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn tells_are_tried_longer_unless_nothing_is_repeated() {
+        let policy = RetryPolicy::default();
+        assert_eq!(policy.tries(Repeat::Once), 1);
+        assert_eq!(policy.tries(Repeat::Safe), 4);
+        assert_eq!(policy.tries(Repeat::Patient), 1 + PATIENT_RETRIES);
+        let many = RetryPolicy {
+            retries: 20,
+            ..policy
+        };
+        assert_eq!(many.tries(Repeat::Patient), 21);
+        assert_eq!(RetryPolicy::NEVER.tries(Repeat::Patient), 1);
+    }
 
     #[test]
     fn pauses_double_up_to_the_cap_and_retry_after_wins() {

@@ -21,6 +21,11 @@ const FAST: RetryPolicy = RetryPolicy {
 /// the rest with `200 {"ok": true}`, one request per connection. Returns its base URL and the
 /// count of requests it read.
 async fn stand_in(unavailable: u32) -> (String, Arc<AtomicU32>) {
+    failing_with("503 Service Unavailable", unavailable).await
+}
+
+/// As [`stand_in`], the first `failures` answers with `status` (a status line's code and text).
+async fn failing_with(status: &'static str, failures: u32) -> (String, Arc<AtomicU32>) {
     let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
     let base = format!("http://{}", listener.local_addr().unwrap());
     let count = Arc::new(AtomicU32::new(0));
@@ -51,8 +56,8 @@ async fn stand_in(unavailable: u32) -> (String, Arc<AtomicU32>) {
                     }
                 }
                 let n = seen.fetch_add(1, Ordering::SeqCst);
-                let (status, extra, body) = if n < unavailable {
-                    ("503 Service Unavailable", "Retry-After: 0\r\n", "{}")
+                let (status, extra, body) = if n < failures {
+                    (status, "Retry-After: 0\r\n", "{}")
                 } else {
                     ("200 OK", "", r#"{"ok": true}"#)
                 };
@@ -78,6 +83,29 @@ async fn a_read_is_repeated_through_503s_until_it_succeeds() {
     let value: serde_json::Value = client(&base).get("/v1/anything").await.unwrap();
     assert_eq!(value["ok"], true);
     assert_eq!(count.load(Ordering::SeqCst), 3);
+}
+
+#[tokio::test]
+async fn a_read_is_repeated_through_transient_server_failures() {
+    for status in [
+        "408 Request Timeout",
+        "500 Internal Server Error",
+        "502 Bad Gateway",
+        "504 Gateway Timeout",
+    ] {
+        let (base, count) = failing_with(status, 2).await;
+        let value: serde_json::Value = client(&base).get("/v1/anything").await.unwrap();
+        assert_eq!(value["ok"], true, "{status}");
+        assert_eq!(count.load(Ordering::SeqCst), 3, "{status}");
+    }
+    let (base, count) = failing_with("404 Not Found", 2).await;
+    assert!(
+        client(&base)
+            .get::<serde_json::Value>("/v1/x")
+            .await
+            .is_err()
+    );
+    assert_eq!(count.load(Ordering::SeqCst), 1, "a 404 is an answer");
 }
 
 #[tokio::test]
@@ -113,7 +141,8 @@ async fn only_calls_that_are_safe_to_repeat_are_repeated() {
     };
     sent!("ask with a client id", tries, |c| c.ask(1, &with_id));
     sent!("ask without", 1, |c| c.ask(1, &wire::AskRequest::default()));
-    sent!("tell", tries, |c| c.tell(1, 2, outcome.clone()));
+    let patient = 1 + ubo_client::PATIENT_RETRIES;
+    sent!("tell", patient, |c| c.tell(1, 2, outcome.clone()));
     sent!("heartbeat", tries, |c| c.heartbeat(1, 2));
     let predict = wire::PredictRequest {
         points: vec![point()],

@@ -11,9 +11,9 @@ on the call, and the timeout is the caller's bound on how long it waits. Calls t
 retry-safe are sent once.
 
 A *patient* call (a tell: the result of an evaluation, which a failure would lose) is tried
-at least :data:`PATIENT_RETRIES` more times, about half a minute with the default backoff,
-read timeouts included: telling an outcome again is harmless (the server answers with the
-trial unchanged).
+at least :data:`PATIENT_RETRIES` more times (unless ``retries`` is 0), about half a minute with
+the default backoff, read timeouts included: telling an outcome again is harmless (the server
+answers with the trial unchanged).
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ RETRIED_STATUSES = frozenset({408, 429, 500, 502, 503, 504})
 """The answers after which a retry-safe call is sent again."""
 
 PATIENT_RETRIES = 8
-"""The fewest retries of a patient call (a tell), whatever the client's ``retries``."""
+"""The fewest retries of a patient call (a tell) when the client's ``retries`` is not 0."""
 
 MAX_RETRY_AFTER = 60.0
 """The longest wait a ``Retry-After`` header is honoured for, in seconds."""
@@ -127,7 +127,7 @@ class Http:
         raises :class:`ProblemError`, no answer :class:`ConnectionFailed`."""
         attempt = 0
         url = f"{self.base_url}{path}"
-        retries = max(self.retries, PATIENT_RETRIES) if patient else self.retries
+        retries = max(self.retries, PATIENT_RETRIES) if patient and self.retries > 0 else self.retries
         retried = _RETRIED_TRANSPORT_ERRORS + ((httpx.TimeoutException,) if patient else ())
         while True:
             try:
