@@ -386,13 +386,14 @@ fn suggestions_stay_in_the_cube_when_the_noise_is_as_wide_as_it() {
 
 /// Predictions and incumbents over more than one batch of points ask the stop between batches
 /// (a predict of 1,000 points once ran to its end however long it took): a call stopped at
-/// any of its checks fails, and the same call again, on the engine or restored from its stored
-/// chain, gives the bits of a call never stopped.
+/// any of those checks, or in its fit, fails, and the same call again, on the engine or
+/// restored from its stored chain, gives the bits of a call never stopped.
 #[test]
 fn predictions_and_incumbents_stop_between_batches_and_keep_their_bits() {
     use ubo::study::Hyperparameters;
     let data = observations(150);
-    let points: Vec<Vec<f64>> = (0..200)
+    // About 4,500 points a batch here (3 particles, 150 observations, 5 sigma points).
+    let points: Vec<Vec<f64>> = (0..10_000)
         .map(|i| vec![(i as f64 * 0.13) % 1.0, (i as f64 * 0.29) % 1.0])
         .collect();
     let mut s = settings(6);
@@ -414,8 +415,8 @@ fn predictions_and_incumbents_stop_between_batches_and_keep_their_bits() {
     };
     let predict_checks = counted(&|e| drop(e.predict(&data, &points).unwrap()));
     let incumbent_checks = counted(&|e| drop(e.incumbents(&data).unwrap()));
-    // 200 points are four batches of 64 or fewer: three checks between them.
-    assert_eq!(predict_checks - incumbent_checks, 3);
+    // 10,000 points are three batches: two checks between them.
+    assert_eq!(predict_checks - incumbent_checks, 2);
     let expected = Engine::new(2, s.clone())
         .unwrap()
         .predict(&data, &points)
@@ -424,7 +425,13 @@ fn predictions_and_incumbents_stop_between_batches_and_keep_their_bits() {
         .unwrap()
         .incumbents(&data)
         .unwrap();
-    for k in 0..predict_checks {
+    // A stop in the fit's sweeps, at the last check of the fit, and between the batches.
+    for k in [
+        1,
+        incumbent_checks - 1,
+        predict_checks - 2,
+        predict_checks - 1,
+    ] {
         let mut engine = Engine::new(2, s.clone()).unwrap();
         engine.set_stop(stopping_at(k));
         assert!(

@@ -537,9 +537,6 @@ async fn slow_clients_foreign_hosts_and_other_origins_are_refused(backend: Backe
 
 on_both_backends!(long_engine_calls_stop_at_their_limit_and_at_sigterm, #[tokio::test(flavor = "multi_thread", worker_threads = 2)]);
 
-/// Case 2 at run time: an engine call past the server's limit stops and answers 503 (no trial
-/// stored, the server free; the fit's sweeps kept, so that the next ask owes fewer); and
-/// SIGTERM stops the server within 5 s while an engine call runs.
 /// A 2-D study whose first model fit (64 chains, a burn-in of 2,000 sweeps each, on 40
 /// imported observations) takes far longer than a second.
 async fn heavy_study(server: &Binary) -> Study {
@@ -572,6 +569,9 @@ fn sweeps_owed(detail: &str) -> usize {
     before.rsplit('(').next().unwrap().parse().expect(detail)
 }
 
+/// Case 2 at run time: an engine call past the server's limit stops and answers 503 (no trial
+/// stored, the server free; the fit's sweeps kept, so that the next ask owes fewer); and
+/// SIGTERM stops the server within 5 s while an engine call runs.
 async fn long_engine_calls_stop_at_their_limit_and_at_sigterm(backend: Backend) {
     let dir = tempfile::tempdir().unwrap();
     let db = backend.fresh_db(dir.path()).await;
@@ -669,13 +669,13 @@ on_both_backends!(engine_calls_stop_within_the_request_timeout, #[tokio::test(fl
 
 /// An engine call stops by its request's own limit too (`--request-timeout` here shorter than
 /// `--engine-timeout`, as for a request that waited behind the study's other calls): two asks
-/// sent together on a heavy study both answer 503 engine-timeout in time, the second after
-/// waiting for the first, and the fit's progress is kept; a request cut off by the 408 would
-/// keep nothing.
+/// sent together on a heavy study both answer 503 engine-timeout in time, the first keeping
+/// its fit's progress, the second, whose time ran out while it waited for the first, without
+/// running; a request cut off by the request timeout's own answer would keep nothing.
 async fn engine_calls_stop_within_the_request_timeout(backend: Backend) {
     let dir = tempfile::tempdir().unwrap();
     let db = backend.fresh_db(dir.path()).await;
-    let server = Binary::start(&db, &["--engine-timeout", "600", "--request-timeout", "3"]).await;
+    let server = Binary::start(&db, &["--engine-timeout", "600", "--request-timeout", "5"]).await;
     let s = heavy_study(&server).await;
     let before = snapshot(&server).await;
     let url = server.client.url(&format!("/v1/studies/{}/ask", s.id));
@@ -705,10 +705,14 @@ async fn engine_calls_stop_within_the_request_timeout(backend: Backend) {
             problem.detail
         );
     }
-    // The first to run kept its sweeps; the second, which found the first's fit stored, ran
-    // only what was left of its three seconds.
+    // The first to run kept its sweeps; the second got the study's engine after its own time.
     let first = sweeps_owed(&answers[0].1.detail);
     assert!(first < 64 * 2000, "sweeps owed: {first}");
+    assert!(
+        answers[1].1.detail.contains("did not run"),
+        "{}",
+        answers[1].1.detail
+    );
     assert_eq!(snapshot(&server).await, before);
     // The kept sweeps are built on: the next ask owes fewer.
     let (status, again) = send(

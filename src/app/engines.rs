@@ -152,6 +152,18 @@ impl EngineSlot {
         answer_by: Instant,
         call: impl FnOnce(&mut Engine) -> Result<R, EngineError> + Send + 'static,
     ) -> Result<(EngineRun<R>, StudyLock), AppError> {
+        let started = Instant::now();
+        let deadline = (started + limits.timeout).min(answer_by);
+        if started >= deadline {
+            // The request's time ran out while it waited for the slot: not even the engine's
+            // restore (a refit of every particle) is worth starting.
+            return Err(AppError::EngineTimeout {
+                study_id: study.id,
+                allowed: std::time::Duration::ZERO,
+                by_request: true,
+                kept: None,
+            });
+        }
         let mut engine = match self.engine.take() {
             Some(engine) => engine,
             None => Engine::restore(
@@ -164,8 +176,6 @@ impl EngineSlot {
                 reason: e.to_string(),
             })?,
         };
-        let started = Instant::now();
-        let deadline = (started + limits.timeout).min(answer_by);
         let shutdown = limits.shutdown.clone();
         // A request dropped while its engine call runs (the client went away, or the request's
         // own time limit) stops the call too, rather than leaving it to run without an owner.

@@ -32,17 +32,7 @@ pub enum AppError {
     Engine(#[from] EngineError),
     /// An engine call ran past its time limit and was stopped; no trial was stored, but the
     /// work it completed on the model's fit was (see `kept`).
-    #[error(
-        "the engine needed more than {:.1} s for study {study_id} and was stopped{}; {}",
-        allowed.as_secs_f64(),
-        if *by_request {
-            " (the time left of this request's --request-timeout, which came before the \
-             engine's own limit)"
-        } else {
-            ""
-        },
-        kept_detail(*kept)
-    )]
+    #[error("{}", engine_timeout_detail(*study_id, *allowed, *by_request, *kept))]
     EngineTimeout {
         study_id: Id,
         /// The time the call had: the engine's time limit, or less when the request's own
@@ -101,6 +91,32 @@ fn summary(violations: &[Violation]) -> String {
 }
 
 /// What an engine timeout's detail says was kept of the call's work.
+fn engine_timeout_detail(
+    study_id: Id,
+    allowed: std::time::Duration,
+    by_request: bool,
+    kept: Option<usize>,
+) -> String {
+    if by_request && allowed.is_zero() {
+        return format!(
+            "study {study_id}'s engine became free only after this request's --request-timeout \
+             had run out (other calls on the study ran first), so its engine call did not run \
+             and no trial was stored: ask again"
+        );
+    }
+    let by = if by_request {
+        " (the time left of this request's --request-timeout, which came before the engine's \
+         own limit)"
+    } else {
+        ""
+    };
+    format!(
+        "the engine needed more than {:.1} s for study {study_id} and was stopped{by}; {}",
+        allowed.as_secs_f64(),
+        kept_detail(kept)
+    )
+}
+
 fn kept_detail(kept: Option<usize>) -> String {
     const TOO_LONG: &str = "settings (particles, burn_in, sweeps) or its number of observations \
         make one engine call too long for this server's --engine-timeout";

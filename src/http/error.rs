@@ -341,8 +341,9 @@ fn framework_problem(
         // Only the request-timeout layer answers 503 without a problem body.
         StatusCode::SERVICE_UNAVAILABLE => ApiError::AnswerTimeout(format!(
             "{method} {path} was not answered within the server's --request-timeout (it waited \
-             behind other calls on the same study); it may still have taken effect: retry a \
-             read, a tell or an ask with a client_id, and check before repeating anything else"
+             behind other calls, such as engine calls on the same study); it may still have \
+             taken effect: retry a read, a tell or an ask with a client_id, and check before \
+             repeating anything else"
         )),
         _ => {
             let text = String::from_utf8_lossy(body);

@@ -151,6 +151,12 @@ fn add_problems(operation: &mut Operation, has_path_params: bool, guarded: bool)
              been: the detail says), retry. Or the request waited behind other calls past \
              --request-timeout (answer-timeout): it may still have taken effect",
         ));
+    } else {
+        statuses.push((
+            "503",
+            "Not answered within --request-timeout, after waiting behind other calls \
+             (answer-timeout): it may still have taken effect",
+        ));
     }
     statuses.push(("500", "Storage or engine failure"));
     for (status, description) in statuses {

@@ -4,7 +4,7 @@ use std::str::FromStr;
 use std::sync::Arc;
 use std::time::Duration;
 
-use sqlx::postgres::{PgConnectOptions, PgPool, PgPoolOptions};
+use sqlx::postgres::{PgConnectOptions, PgConnection, PgPool, PgPoolOptions};
 use sqlx::{Postgres, Transaction};
 use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 
@@ -74,16 +74,39 @@ pub async fn begin_locked(pools: &Pools, study_id: Id) -> Result<Locked> {
     })
 }
 
-/// A study lock's transaction with its permit.
+/// A study lock's transaction with its permit, both held until it commits or is dropped;
+/// statements run on it as on a transaction (`&mut *locked`).
 pub struct Locked {
     tx: Transaction<'static, Postgres>,
     _permit: OwnedSemaphorePermit,
 }
 
-/// The write transaction of the engine call `lock` was taken for: the one holding the lock.
-pub async fn writer(_pools: &Pools, lock: StudyLock) -> Result<Transaction<'static, Postgres>> {
+impl Locked {
+    /// Commits the transaction (releasing the advisory lock), then gives the permit back.
+    pub async fn commit(self) -> std::result::Result<(), sqlx::Error> {
+        self.tx.commit().await
+    }
+}
+
+impl std::ops::Deref for Locked {
+    type Target = PgConnection;
+
+    fn deref(&self) -> &PgConnection {
+        &self.tx
+    }
+}
+
+impl std::ops::DerefMut for Locked {
+    fn deref_mut(&mut self) -> &mut PgConnection {
+        &mut self.tx
+    }
+}
+
+/// The write transaction of the engine call `lock` was taken for: the one holding the lock,
+/// with its permit.
+pub async fn writer(_pools: &Pools, lock: StudyLock) -> Result<Locked> {
     match lock.held {
-        Held::Postgres(locked) => Ok(locked.tx),
+        Held::Postgres(locked) => Ok(locked),
         Held::Sqlite => Err(StorageError::Corrupt(
             "a SQLite study lock given to PostgreSQL".into(),
         )),

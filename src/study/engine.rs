@@ -528,7 +528,11 @@ impl Engine {
         let Standardisation { mean, scale } = fitted.standardisation;
         let target = fitted.improvement_target;
         let mixture = &fitted.mixture;
-        in_batches(pts.as_ref(), &stop, |rows| {
+        // The variance, EI and UEI: a forward substitution (n^2 / 2) per particle and point,
+        // for the point and each of its sigma points.
+        let n = fitted.x.nrows();
+        let work = (sigma.len() + 2) * mixture.particles().len() * n * n / 2;
+        in_batches(pts.as_ref(), work, &stop, |rows| {
             let (mu, var) = mixture.predict(rows);
             let ei = mixture.expected_improvement(rows, target);
             let uei = mixture.unscented_expected_improvement(rows, &sigma, target);
@@ -725,7 +729,9 @@ impl Engine {
         let observed_best = argmax(&raw);
         let u = {
             let _stage = stage_span!(stage::INCUMBENTS);
-            in_batches(x.as_ref(), &self.stop, |rows| {
+            // A mean costs a kernel row (n d) per particle and sigma point.
+            let work = self.sigma.len() * mixture.particles().len() * n * self.dims;
+            in_batches(x.as_ref(), work, &self.stop, |rows| {
                 mixture.unscented_mean(rows, &self.sigma)
             })?
         };
@@ -951,28 +957,26 @@ impl Conditioned<'_> {
     }
 }
 
-/// Points per batch of a long prediction (the incumbents' unscented means, a predict request):
-/// the stop is asked between batches. A point's prediction does not depend on the rows
-/// predicted with it (see `GaussianProcess::predict_blocks`), so batches keep the bits of one
-/// call.
-const STOP_CHECK_POINTS: usize = 64;
-
-/// `predict` over the rows of `points`, [`STOP_CHECK_POINTS`] at a time, failing with
-/// [`EngineError::Interrupted`] when `stop` answers true before a batch after the first.
+/// `predict` over the rows of `points` in batches of about [`STOP_CHECK_WORK`] (given the
+/// work of one point in its units), failing with [`EngineError::Interrupted`] when `stop`
+/// answers true before a batch after the first: a long prediction (the incumbents' unscented
+/// means at many observations, a predict request of many points) stops within about one
+/// batch. A point's prediction does not depend on the rows predicted with it (see
+/// `GaussianProcess::predict_blocks`), so batches keep the bits of one call.
 fn in_batches<T>(
     points: MatRef<'_, f64>,
+    work_per_point: usize,
     stop: &Stop,
     mut predict: impl FnMut(MatRef<'_, f64>) -> Vec<T>,
 ) -> Result<Vec<T>, EngineError> {
     let n = points.nrows();
+    let batch = (STOP_CHECK_WORK / work_per_point.max(1)).max(1);
     let mut out = Vec::with_capacity(n);
-    for start in (0..n).step_by(STOP_CHECK_POINTS) {
+    for start in (0..n).step_by(batch) {
         if start > 0 && stop() {
             return Err(EngineError::Interrupted);
         }
-        out.extend(predict(
-            points.subrows(start, STOP_CHECK_POINTS.min(n - start)),
-        ));
+        out.extend(predict(points.subrows(start, batch.min(n - start))));
     }
     Ok(out)
 }

@@ -302,3 +302,22 @@ def test_a_tell_that_fails_leaves_the_trial_pending_with_its_outcome(caplog: pyt
         stub.replies = [(200, {}, TOLD)]
         trial.tell_outcome(trial.unsent_outcome)
     assert trial.state == "completed" and trial.unsent_outcome is None
+
+
+def test_a_refused_tell_keeps_no_outcome_to_resend() -> None:
+    invalid: Reply = (422, {"Content-Type": "application/problem+json"}, {"type": "/problems/invalid-request", "title": "Invalid request", "status": 422, "detail": "reason has a NUL"})
+    with Stub([OK_STUDY, invalid]) as stub, fast_client(stub.url) as client:
+        trial = ubo.Trial(client.study(1), TRIAL)
+        with pytest.raises(ubo.InvalidRequestError):
+            trial.fail("bad\x00reason")
+        assert trial.unsent_outcome is None, "resending a refused outcome cannot help"
+        assert len(stub.requests) == 2, "a refusal is not retried"
+
+
+def test_an_abandon_is_not_retried_patiently() -> None:
+    with Stub([OK_STUDY, STORAGE_ERROR]) as stub, fast_client(stub.url) as client:
+        trial = ubo.Trial(client.study(1), TRIAL)
+        with pytest.raises(ubo.ProblemError):
+            trial.abandon()
+        assert trial.unsent_outcome is None
+        assert len(stub.requests) == 1 + 4, "the client's 3 retries, not the patient 8"

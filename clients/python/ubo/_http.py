@@ -54,6 +54,14 @@ _RETRIED_TRANSPORT_ERRORS: Tuple[type, ...] = (
 )
 
 
+def transient(error: BaseException) -> bool:
+    """Whether a call's failure may pass: no answer, an answer that was not the API's, or one of
+    :data:`RETRIED_STATUSES` (not a refusal such as a conflict or an invalid value)."""
+    if isinstance(error, (ConnectionFailed, UnexpectedResponse)):
+        return True
+    return isinstance(error, ProblemError) and error.status in RETRIED_STATUSES
+
+
 def parse_retry_after(value: Optional[str], now: Optional[datetime] = None) -> Optional[float]:
     """Seconds to wait from a ``Retry-After`` header: delay-seconds or an HTTP date; ``None``
     when absent or unreadable. Never negative."""

@@ -34,12 +34,13 @@ class Client:
     is open). ``timeout`` bounds each request, in seconds.
 
     Retries: a retry-safe call is sent up to ``1 + retries`` times when it gets no answer
-    (connection refused, reset or closed, connect timeout) or a 503, waiting
-    ``backoff * 2**n`` seconds (at most ``max_backoff``, times a random factor in [0.5, 1))
-    or the 503's ``Retry-After`` (up to 60 s) between tries. Retry-safe: every GET, predict,
-    heartbeat, tell (fail and abandon are tells), ask with a ``client_id``, and revoke_token.
-    Sent once: create_study, ask without ``client_id``, import_trial, delete and create_token.
-    A read timeout is never retried.
+    (connection refused, reset or closed, connect timeout) or a 503, 408, 429, 500, 502 or
+    504, waiting ``backoff * 2**n`` seconds (at most ``max_backoff``, times a random factor in
+    [0.5, 1)) or the answer's ``Retry-After`` (up to 60 s) between tries. Retry-safe: every
+    GET, predict, heartbeat, tell (fail and abandon are tells), ask with a ``client_id``, and
+    revoke_token. Sent once: create_study, ask without ``client_id``, import_trial, delete and
+    create_token. A read timeout is retried only for a tell, which is also tried at least 9
+    times (unless ``retries`` is 0): see :mod:`ubo._http`.
 
     Errors: an error answer raises :class:`ubo.ProblemError` (subclasses by status), no answer
     :class:`ubo.ConnectionFailed`. Use it as a context manager, or call :meth:`close`.

@@ -133,7 +133,8 @@ class InvalidRequestError(ProblemError):
 
 
 class ServiceUnavailableError(ProblemError):
-    """503: an engine call took too long (``engine-timeout``) or the server is shutting down.
+    """503: an engine call took too long (``engine-timeout``), the call was not answered within
+    the server's request time limit (``answer-timeout``) or the server is shutting down.
     Retry-safe calls are retried on it before it is raised."""
 
 

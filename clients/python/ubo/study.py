@@ -29,7 +29,7 @@ from typing import (
     Union,
 )
 
-from ._http import Http, query
+from ._http import Http, query, transient
 from ._lease import Lease
 from .errors import Collision, ConflictError, UboError, UnexpectedResponse
 from .types import TRIAL_STATES, Best, Outcome, Parameter, Point, Prediction, Progress, parse_time
@@ -159,18 +159,26 @@ class Trial:
         """Tells an :class:`Outcome` (retried patiently, see :mod:`ubo._http`: telling the
         outcome a trial already has answers with the trial unchanged; a different one raises
         :class:`ubo.ConflictError`, ``outcome-conflict``). A trial whose lease ran out may still
-        be told. When the tell fails all the same, the outcome stays in :attr:`unsent_outcome`
-        (cleared by a tell that arrives) and a leased block does not abandon the trial, so the
-        evaluation is not lost: ``trial.tell_outcome(trial.unsent_outcome)`` sends it again."""
+        be told. When the tell fails all the same for want of an answer or by a server
+        failure (or is interrupted), the outcome stays in :attr:`unsent_outcome` (cleared by a
+        tell that arrives) and a leased block does not abandon the trial, so the evaluation is
+        not lost: ``trial.tell_outcome(trial.unsent_outcome)`` sends it again. An abandon is
+        retried as other calls are, and never kept."""
+        # An abandon gives the trial up: retried as other calls are, not patiently, and never
+        # kept to send again. An outcome is kept from before it is sent, so that an interrupt
+        # during its retries loses nothing.
+        keep = outcome.kind != "abandoned"
+        if keep:
+            self.unsent_outcome = outcome
         try:
             raw = self.study._http.json(
-                "POST", f"{self._path}/tell", json_body={"outcome": outcome.to_json()}, retry_safe=True, patient=True
+                "POST", f"{self._path}/tell", json_body={"outcome": outcome.to_json()}, retry_safe=True, patient=keep
             )
         except UboError as e:
-            if outcome.kind != "abandoned":
-                self.unsent_outcome = outcome
-                if hasattr(e, "add_note"):  # Python 3.11+: the outcome shows in the traceback
-                    e.add_note(f"trial {self.id}: outcome {outcome.to_json()} not delivered; the trial is left pending")
+            if keep and not transient(e):
+                self.unsent_outcome = None  # refused (a conflict, a bad value): resending cannot help
+            elif keep and hasattr(e, "add_note"):  # Python 3.11+: the outcome shows in the traceback
+                e.add_note(f"trial {self.id}: outcome {outcome.to_json()} not delivered; the trial is left pending")
             raise
         self.unsent_outcome = None
         return self._update(raw)
