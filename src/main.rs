@@ -119,7 +119,8 @@ struct Limits {
     /// Seconds a client has to send a request's body.
     #[arg(long, env = "UBO_BODY_TIMEOUT", default_value_t = 30.0)]
     body_timeout: f64,
-    /// Seconds within which every request is answered (else 408).
+    /// Seconds within which every request is answered (else 503 answer-timeout); an engine call
+    /// stops by it too.
     #[arg(long, env = "UBO_REQUEST_TIMEOUT", default_value_t = 300.0)]
     request_timeout: f64,
     /// Seconds one engine call (the suggestions of an ask, a refit for best or predict) may

@@ -425,6 +425,13 @@ fn predictions_and_incumbents_stop_between_batches_and_keep_their_bits() {
         .unwrap()
         .incumbents(&data)
         .unwrap();
+    // A point's prediction does not depend on the batch it came in: points from inside the
+    // first batch, predicted on their own, have the same bits.
+    let alone = Engine::new(2, s.clone())
+        .unwrap()
+        .predict(&data, &points[1000..1500])
+        .unwrap();
+    assert_eq!(alone, expected[1000..1500]);
     // A stop in the fit's sweeps, at the last check of the fit, and between the batches.
     for k in [
         1,

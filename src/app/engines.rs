@@ -43,6 +43,10 @@ pub struct EngineLimits {
     pub shutdown: Arc<AtomicBool>,
 }
 
+/// The least time an engine call is started with when its request's own limit leaves less:
+/// below it the call answers 503 at once rather than start and stop.
+pub const MIN_ENGINE_TIME: Duration = Duration::from_millis(100);
+
 /// The default time limit of one engine call.
 pub const DEFAULT_ENGINE_TIMEOUT: Duration = Duration::from_secs(120);
 
@@ -154,9 +158,10 @@ impl EngineSlot {
     ) -> Result<(EngineRun<R>, StudyLock), AppError> {
         let started = Instant::now();
         let deadline = (started + limits.timeout).min(answer_by);
-        if started >= deadline {
-            // The request's time ran out while it waited for the slot: not even the engine's
-            // restore (a refit of every particle) is worth starting.
+        let left = answer_by.saturating_duration_since(started);
+        if left < MIN_ENGINE_TIME && left < limits.timeout {
+            // The request's time (all but) ran out while it waited for the slot: a call started
+            // now would stop at once, and its failure would drop the warm engine.
             return Err(AppError::EngineTimeout {
                 study_id: study.id,
                 allowed: std::time::Duration::ZERO,

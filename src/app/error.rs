@@ -90,7 +90,7 @@ fn summary(violations: &[Violation]) -> String {
         .join("; ")
 }
 
-/// What an engine timeout's detail says was kept of the call's work.
+/// An engine timeout's detail: what stopped the call, and what was kept of its work.
 fn engine_timeout_detail(
     study_id: Id,
     allowed: std::time::Duration,
@@ -99,9 +99,9 @@ fn engine_timeout_detail(
 ) -> String {
     if by_request && allowed.is_zero() {
         return format!(
-            "study {study_id}'s engine became free only after this request's --request-timeout \
-             had run out (other calls on the study ran first), so its engine call did not run \
-             and no trial was stored: ask again"
+            "study {study_id}'s engine became free only when this request's --request-timeout \
+             had (all but) run out (other calls on the study ran first), so its engine call did \
+             not run and nothing was stored: send the request again"
         );
     }
     let by = if by_request {
@@ -117,6 +117,7 @@ fn engine_timeout_detail(
     )
 }
 
+/// What an engine timeout's detail says was kept of the call's work.
 fn kept_detail(kept: Option<usize>) -> String {
     const TOO_LONG: &str = "settings (particles, burn_in, sweeps) or its number of observations \
         make one engine call too long for this server's --engine-timeout";

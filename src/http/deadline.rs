@@ -1,6 +1,7 @@
 //! The instant by which a request must be answered, stamped as it arrives: an engine call that
 //! starts late (behind the study's other engine calls) stops in time to store what it did and
-//! answer 503, rather than being cut off by the request timeout's 408 with nothing kept.
+//! answer 503 `engine-timeout`, rather than being cut off by the request timeout's own answer
+//! with nothing kept.
 
 use std::time::{Duration, Instant};
 

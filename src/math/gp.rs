@@ -36,8 +36,9 @@ const MIN_PIVOT: f64 = 1e-12;
 /// [`MIN_PIVOT`]): at n = 1000, about 1e-7 s2.
 const VARIANCE_BOUND_MARGIN: f64 = 1e-6;
 
-/// Points predicted together (the width of the vectorised loops).
-const LANES: usize = 32;
+/// Points predicted together (the width of the vectorised loops; a short last block is padded,
+/// so callers that split long predictions keep to multiples of it).
+pub const LANES: usize = 32;
 
 /// Points one parallel prediction task takes: eight blocks of [`LANES`] (about 0.15 ms at
 /// n = 160), so that tasks cost little to schedule and blocks are the same as in one pass.

@@ -16,6 +16,7 @@ use super::settings::{
 use crate::math::acquisition::SigmaPoints;
 use crate::math::design::latin_hypercube;
 use crate::math::gp::GaussianProcess;
+use crate::math::gp::LANES;
 use crate::math::hyperparameters::{
     Chain, Interrupted, MapSearch, Posterior, Prior, SliceSettings, advance_chains, kernel_of,
     maximum_a_posteriori,
@@ -970,7 +971,13 @@ fn in_batches<T>(
     mut predict: impl FnMut(MatRef<'_, f64>) -> Vec<T>,
 ) -> Result<Vec<T>, EngineError> {
     let n = points.nrows();
+    // Whole blocks of the GP's vectorised predictions (a short block costs a full one).
     let batch = (STOP_CHECK_WORK / work_per_point.max(1)).max(1);
+    let batch = if batch >= LANES {
+        batch / LANES * LANES
+    } else {
+        batch
+    };
     let mut out = Vec::with_capacity(n);
     for start in (0..n).step_by(batch) {
         if start > 0 && stop() {

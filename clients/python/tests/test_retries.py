@@ -321,3 +321,15 @@ def test_an_abandon_is_not_retried_patiently() -> None:
             trial.abandon()
         assert trial.unsent_outcome is None
         assert len(stub.requests) == 1 + 4, "the client's 3 retries, not the patient 8"
+
+
+@pytest.mark.parametrize("status", [401, 403, 507, 520])
+def test_a_tell_failing_otherwise_than_by_a_refusal_keeps_its_outcome(status: int) -> None:
+    failed: Reply = (status, {}, "failed")
+    with Stub([OK_STUDY, failed]) as stub, fast_client(stub.url) as client:
+        trial = ubo.Trial(client.study(1), TRIAL)
+        with pytest.raises(ubo.ProblemError):
+            with trial:
+                trial.tell(0.42)
+        assert trial.unsent_outcome == ubo.Outcome.quality(0.42)
+        assert all(r[2] != {"outcome": {"kind": "abandoned"}} for r in stub.requests), "not abandoned"

@@ -54,12 +54,15 @@ _RETRIED_TRANSPORT_ERRORS: Tuple[type, ...] = (
 )
 
 
-def transient(error: BaseException) -> bool:
-    """Whether a call's failure may pass: no answer, an answer that was not the API's, or one of
-    :data:`RETRIED_STATUSES` (not a refusal such as a conflict or an invalid value)."""
-    if isinstance(error, (ConnectionFailed, UnexpectedResponse)):
-        return True
-    return isinstance(error, ProblemError) and error.status in RETRIED_STATUSES
+REFUSED_STATUSES = frozenset({400, 404, 409, 413, 415, 422})
+"""The answers by which the API refuses a request for what it says: sending it again cannot help."""
+
+
+def refused(error: BaseException) -> bool:
+    """Whether a call's failure is the API refusing the request itself (a malformed or invalid
+    value, no such trial, a conflict), as opposed to no answer, a server failure, a proxy's
+    error page or a token problem, which may pass."""
+    return isinstance(error, ProblemError) and error.status in REFUSED_STATUSES
 
 
 def parse_retry_after(value: Optional[str], now: Optional[datetime] = None) -> Optional[float]:

@@ -39,8 +39,8 @@ class Client:
     [0.5, 1)) or the answer's ``Retry-After`` (up to 60 s) between tries. Retry-safe: every
     GET, predict, heartbeat, tell (fail and abandon are tells), ask with a ``client_id``, and
     revoke_token. Sent once: create_study, ask without ``client_id``, import_trial, delete and
-    create_token. A read timeout is retried only for a tell, which is also tried at least 9
-    times (unless ``retries`` is 0): see :mod:`ubo._http`.
+    create_token. A read timeout is retried only for a tell of an outcome (not an abandon),
+    which is also tried at least 9 times (unless ``retries`` is 0): see :mod:`ubo._http`.
 
     Errors: an error answer raises :class:`ubo.ProblemError` (subclasses by status), no answer
     :class:`ubo.ConnectionFailed`. Use it as a context manager, or call :meth:`close`.

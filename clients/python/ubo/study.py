@@ -29,7 +29,7 @@ from typing import (
     Union,
 )
 
-from ._http import Http, query, transient
+from ._http import Http, query, refused
 from ._lease import Lease
 from .errors import Collision, ConflictError, UboError, UnexpectedResponse
 from .types import TRIAL_STATES, Best, Outcome, Parameter, Point, Prediction, Progress, parse_time
@@ -159,11 +159,12 @@ class Trial:
         """Tells an :class:`Outcome` (retried patiently, see :mod:`ubo._http`: telling the
         outcome a trial already has answers with the trial unchanged; a different one raises
         :class:`ubo.ConflictError`, ``outcome-conflict``). A trial whose lease ran out may still
-        be told. When the tell fails all the same for want of an answer or by a server
-        failure (or is interrupted), the outcome stays in :attr:`unsent_outcome` (cleared by a
-        tell that arrives) and a leased block does not abandon the trial, so the evaluation is
-        not lost: ``trial.tell_outcome(trial.unsent_outcome)`` sends it again. An abandon is
-        retried as other calls are, and never kept."""
+        be told. When the tell fails all the same, and not because the API refused it (a 400,
+        404, 409, 413, 415 or 422), or is interrupted, the outcome stays in
+        :attr:`unsent_outcome` (cleared by a tell that arrives) and a leased block does not
+        abandon the trial, so the evaluation is not lost:
+        ``trial.tell_outcome(trial.unsent_outcome)`` sends it again. An abandon is retried as
+        other calls are, and never kept."""
         # An abandon gives the trial up: retried as other calls are, not patiently, and never
         # kept to send again. An outcome is kept from before it is sent, so that an interrupt
         # during its retries loses nothing.
@@ -175,7 +176,7 @@ class Trial:
                 "POST", f"{self._path}/tell", json_body={"outcome": outcome.to_json()}, retry_safe=True, patient=keep
             )
         except UboError as e:
-            if keep and not transient(e):
+            if keep and refused(e):
                 self.unsent_outcome = None  # refused (a conflict, a bad value): resending cannot help
             elif keep and hasattr(e, "add_note"):  # Python 3.11+: the outcome shows in the traceback
                 e.add_note(f"trial {self.id}: outcome {outcome.to_json()} not delivered; the trial is left pending")
