@@ -15,12 +15,13 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use engines::EngineSlot;
 pub use engines::{DEFAULT_ENGINE_TIMEOUT, ENGINE_POOL_CAPACITY, EngineLimits, EnginePool};
 pub use error::AppError;
 pub use gate::{Denied, Gate};
 pub use observations::{ObservationLog, StudyData};
 
-use crate::storage::{AskedTrial, Db, NewStudy, StudyRecord, TellResult, TrialRecord};
+use crate::storage::{AskedTrial, Db, NewStudy, StudyLock, StudyRecord, TellResult, TrialRecord};
 use crate::study::counts::MAX_TRIALS;
 use crate::study::engine::{EngineError, Incumbent, Origin, Prediction, Suggestion};
 use crate::study::lease;
@@ -28,7 +29,8 @@ use crate::study::outcome::QualityRange;
 use crate::study::settings::SettingsRequest;
 use crate::study::text::{self, MAX_TEXT};
 use crate::study::{
-    EngineSettings, Id, Outcome, Parameter, Space, TrialCounts, TrialOrigin, TrialState, Violation,
+    Engine, EngineSettings, Id, Outcome, Parameter, Space, TrialCounts, TrialOrigin, TrialState,
+    Violation,
 };
 
 /// The most trials one ask may create.
@@ -534,23 +536,13 @@ impl StudyService {
             return Ok(best);
         }
         let observations = Arc::new(data.observations);
-        let (run, lock) = {
+        let incumbents = {
             let observations = observations.clone();
-            slot.run(
-                &self.db,
-                lock,
-                &study,
-                &self.limits,
-                answer_by,
-                move |engine| engine.incumbents(&observations),
-            )
+            self.read_model(&mut slot, lock, &study, answer_by, move |engine| {
+                engine.incumbents(&observations)
+            })
             .await?
         };
-        if let Err(e) = self.db.save_chain(lock, run.refit.as_ref()).await {
-            // The engine moved on but its state was not saved: rebuild it from what was.
-            slot.reset();
-            return Err(e.into());
-        }
         let incumbent = |i: &Incumbent| -> Result<IncumbentView, AppError> {
             let trial_id = *data.observed_trials.get(i.index).ok_or_else(|| {
                 EngineError::Contract(format!("incumbent index {} out of range", i.index))
@@ -562,8 +554,8 @@ impl StudyService {
                 value: i.value,
             })
         };
-        best.observed = run.value.observed.as_ref().map(incumbent).transpose()?;
-        best.unscented = run.value.unscented.as_ref().map(incumbent).transpose()?;
+        best.observed = incumbents.observed.as_ref().map(incumbent).transpose()?;
+        best.unscented = incumbents.unscented.as_ref().map(incumbent).transpose()?;
         Ok(best)
     }
 
@@ -597,30 +589,41 @@ impl StudyService {
             return Err(AppError::NoObservations(id));
         }
         let units = Arc::new(units);
-        let (run, lock) = {
+        let predictions = {
             let units = units.clone();
-            slot.run(
-                &self.db,
-                lock,
-                &study,
-                &self.limits,
-                answer_by,
-                move |engine| engine.predict(&data.observations, &units),
-            )
+            self.read_model(&mut slot, lock, &study, answer_by, move |engine| {
+                engine.predict(&data.observations, &units)
+            })
             .await?
         };
+        let points = points
+            .into_iter()
+            .zip(units.iter().cloned())
+            .zip(predictions)
+            .map(|((given, unit), p)| (given, unit, p))
+            .collect();
+        Ok(Predictions { points })
+    }
+
+    /// Runs a call that reads the model (best, predict) on the study's engine, stopped by its
+    /// time limit or `answer_by`, and saves the chain state a refit moved (releasing `lock`).
+    async fn read_model<R: Send + 'static>(
+        &self,
+        slot: &mut EngineSlot,
+        lock: StudyLock,
+        study: &StudyRecord,
+        answer_by: Instant,
+        call: impl FnOnce(&mut Engine) -> Result<R, EngineError> + Send + 'static,
+    ) -> Result<R, AppError> {
+        let (run, lock) = slot
+            .run(&self.db, lock, study, &self.limits, answer_by, call)
+            .await?;
         if let Err(e) = self.db.save_chain(lock, run.refit.as_ref()).await {
             // The engine moved on but its state was not saved: rebuild it from what was.
             slot.reset();
             return Err(e.into());
         }
-        let points = points
-            .into_iter()
-            .zip(units.iter().cloned())
-            .zip(run.value)
-            .map(|((given, unit), p)| (given, unit, p))
-            .collect();
-        Ok(Predictions { points })
+        Ok(run.value)
     }
 }
 

@@ -380,25 +380,28 @@ impl Engine {
         context: &AskContext<'_>,
         count: usize,
     ) -> Result<Vec<Suggestion>, EngineError> {
-        let before = self.chain.clone();
-        let suggestions = self.suggest_batch(context, count);
-        if suggestions.is_err() {
-            self.set_aside_fit_of_failed_call(before);
-        }
-        suggestions
+        self.keeping_completed_work(|engine| engine.suggest_batch(context, count))
     }
 
-    /// After a call that failed once its fit was complete: the fit is kept as the unfinished
+    /// Runs `call`; when it fails once its fit was complete, the fit is kept as the unfinished
     /// one on its observations (nothing left to sweep), and the last complete fit is the one
     /// from before the call, as when a stop comes during the fit. The next call on the same
     /// observations takes the fit up again; one on more observations starts from the same
     /// fit whenever the stop came.
-    fn set_aside_fit_of_failed_call(&mut self, before: Option<ChainState>) {
+    fn keeping_completed_work<R>(
+        &mut self,
+        call: impl FnOnce(&mut Self) -> Result<R, EngineError>,
+    ) -> Result<R, EngineError> {
+        let before = self.chain.clone();
+        let result = call(self);
+        if result.is_ok() {
+            return result;
+        }
         let Some(fit) = self
             .chain
             .take_if(|c| c.unfinished.is_none() && Some(&*c) != before.as_ref())
         else {
-            return;
+            return result;
         };
         self.chain = Some(ChainState {
             unfinished: Some(UnfinishedFit {
@@ -411,6 +414,7 @@ impl Engine {
             }),
             ..before.unwrap_or_default()
         });
+        result
     }
 
     fn suggest_batch(
@@ -490,12 +494,11 @@ impl Engine {
         if observations.is_empty() {
             return Ok(Incumbents::default());
         }
-        let before = self.chain.clone();
-        let incumbents = self.fit(observations).map(|f| f.incumbents.clone());
-        if incumbents.is_err() {
-            self.set_aside_fit_of_failed_call(before);
-        }
-        incumbents
+        self.keeping_completed_work(|engine| {
+            engine
+                .fit(observations)
+                .map(|fitted| fitted.incumbents.clone())
+        })
     }
 
     /// The mixture's mean, standard deviation, EI and UEI at `points` (raw target scale), the
@@ -510,12 +513,7 @@ impl Engine {
         if observations.is_empty() || points.is_empty() {
             return Ok(Vec::new());
         }
-        let before = self.chain.clone();
-        let predictions = self.predict_fitted(observations, points);
-        if predictions.is_err() {
-            self.set_aside_fit_of_failed_call(before);
-        }
-        predictions
+        self.keeping_completed_work(|engine| engine.predict_fitted(observations, points))
     }
 
     fn predict_fitted(
@@ -595,7 +593,7 @@ impl Engine {
         };
         let rows = observations.len() + chosen.len();
         let work_per_point = evaluations_per_point * mixture.particles().len() * rows * rows / 2;
-        let chunk = (STOP_CHECK_WORK / work_per_point.max(1)).max(1);
+        let chunk = points_per_stop_check(work_per_point);
         // Excluded points are worth nothing, and so is every point once stopped (the local
         // search then ends in a few cheap rounds). Only the other points are computed, in
         // chunks between which `stop` is asked again: a point's value does not depend on the
@@ -958,6 +956,11 @@ impl Conditioned<'_> {
     }
 }
 
+/// How many points of `work_per_point` make about [`STOP_CHECK_WORK`] (at least one).
+fn points_per_stop_check(work_per_point: usize) -> usize {
+    (STOP_CHECK_WORK / work_per_point.max(1)).max(1)
+}
+
 /// `predict` over the rows of `points` in batches of about [`STOP_CHECK_WORK`] (given the
 /// work of one point in its units), failing with [`EngineError::Interrupted`] when `stop`
 /// answers true before a batch after the first: a long prediction (the incumbents' unscented
@@ -972,7 +975,7 @@ fn in_batches<T>(
 ) -> Result<Vec<T>, EngineError> {
     let n = points.nrows();
     // Whole blocks of the GP's vectorised predictions (a short block costs a full one).
-    let batch = (STOP_CHECK_WORK / work_per_point.max(1)).max(1);
+    let batch = points_per_stop_check(work_per_point);
     let batch = if batch >= LANES {
         batch / LANES * LANES
     } else {
