@@ -278,6 +278,59 @@ async fn every_route_needs_a_token_of_its_scope(backend: Backend) {
     assert!(problem.unwrap().detail.contains("ubo token create"));
 }
 
+on_both_backends!(revoking_every_token_does_not_open_the_server, #[tokio::test(flavor = "multi_thread", worker_threads = 2)]);
+
+/// A loopback server is open only until its first token: revoking the last one (a leaked sole
+/// admin token, say) once let every call through again, the revoked token's included.
+async fn revoking_every_token_does_not_open_the_server(backend: Backend) {
+    let dir = tempfile::tempdir().unwrap();
+    let db = backend.fresh_db(dir.path()).await;
+    let admin = token_cli(&db, &["create", "--scope", "admin", "--name", "sole"]);
+    let server = Binary::start(&db, &[]).await;
+    assert_eq!(call(&server, "GET", "/v1/studies", None, None).await.0, 401);
+    let listed: Value = server
+        .client
+        .clone()
+        .with_token(admin.clone())
+        .unwrap()
+        .get("/v1/tokens")
+        .await
+        .unwrap();
+    let id = listed[0]["id"].as_i64().unwrap();
+    let (status, _) = call(
+        &server,
+        "DELETE",
+        &format!("/v1/tokens/{id}"),
+        None,
+        Some(&admin),
+    )
+    .await;
+    assert_eq!(status, 200);
+    // Past the gate's one-second memory of whether tokens exist.
+    tokio::time::sleep(Duration::from_millis(1_300)).await;
+    for token in [None, Some(admin.as_str())] {
+        let (status, problem) = call(&server, "GET", "/v1/studies", None, token).await;
+        assert_eq!(status, 401, "{token:?}: {problem:?}");
+        let (status, _) = call(
+            &server,
+            "POST",
+            "/v1/tokens",
+            Some(json!({"name": "mine", "scope": "admin"})),
+            token,
+        )
+        .await;
+        assert_eq!(status, 401, "{token:?} made a token");
+    }
+    // The way back in is the command line, on the database.
+    let fresh = token_cli(&db, &["create", "--scope", "read", "--name", "new"]);
+    assert_eq!(
+        call(&server, "GET", "/v1/studies", None, Some(&fresh))
+            .await
+            .0,
+        200
+    );
+}
+
 on_both_backends!(a_server_on_an_open_address_needs_a_token_to_start, #[tokio::test(flavor = "multi_thread", worker_threads = 2)]);
 
 async fn a_server_on_an_open_address_needs_a_token_to_start(backend: Backend) {

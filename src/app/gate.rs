@@ -1,7 +1,9 @@
 //! Who may call the API: the bearer token a request presents, checked against the stored
 //! hashes, and its scope against the one the operation needs. With no token made yet, a server
 //! is open when it was started open (on a loopback address, or told so explicitly); once a
-//! token exists, every `/v1` call needs one.
+//! token has been made, every `/v1` call needs one, even after every token is revoked (a
+//! revoked token must never let a call through, and revoking a leaked sole token must not
+//! open the server to anyone).
 
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
@@ -34,37 +36,39 @@ pub enum Denied {
     },
 }
 
-/// How long the answer to "does any token exist?" is kept: a token made or revoked from the
-/// command line takes effect within this.
-const TOKENS_EXIST_TTL: Duration = Duration::from_secs(1);
+/// How long the answer to "was any token made?" is kept: the first token made from the command
+/// line takes effect within this.
+const TOKENS_MADE_TTL: Duration = Duration::from_secs(1);
 
 /// The gate of one server.
 pub struct Gate {
     db: Db,
     open_without_tokens: bool,
-    tokens_exist: Mutex<Option<(Instant, bool)>>,
+    tokens_made: Mutex<Option<(Instant, bool)>>,
 }
 
 impl Gate {
     /// The gate over `db`'s tokens; `open_without_tokens`: whether calls need no token while
-    /// no token exists.
+    /// no token has been made.
     pub fn new(db: Db, open_without_tokens: bool) -> Self {
         Self {
             db,
             open_without_tokens,
-            tokens_exist: Mutex::new(None),
+            tokens_made: Mutex::new(None),
         }
     }
 
-    async fn tokens_exist(&self) -> Result<bool, StorageError> {
-        if let Some((at, exist)) = *self.tokens_exist.lock().expect("gate lock")
-            && at.elapsed() < TOKENS_EXIST_TTL
+    /// Whether a token was ever made. Once it was, that stays so (tokens are revoked, never
+    /// deleted), so only the answer "none yet" is asked again.
+    async fn tokens_made(&self) -> Result<bool, StorageError> {
+        if let Some((at, made)) = *self.tokens_made.lock().expect("gate lock")
+            && (made || at.elapsed() < TOKENS_MADE_TTL)
         {
-            return Ok(exist);
+            return Ok(made);
         }
-        let exist = self.db.active_tokens_exist().await?;
-        *self.tokens_exist.lock().expect("gate lock") = Some((Instant::now(), exist));
-        Ok(exist)
+        let made = self.db.tokens_were_made().await?;
+        *self.tokens_made.lock().expect("gate lock") = Some((Instant::now(), made));
+        Ok(made)
     }
 
     /// Lets a call that needs `needed` through with the token `presented`, or says why not.
@@ -73,7 +77,7 @@ impl Gate {
         presented: Option<&str>,
         needed: Scope,
     ) -> Result<Result<(), Denied>, StorageError> {
-        if self.open_without_tokens && !self.tokens_exist().await? {
+        if self.open_without_tokens && !self.tokens_made().await? {
             return Ok(Ok(()));
         }
         let Some(secret) = presented else {

@@ -108,6 +108,17 @@ impl Db {
         row.map(TokenRow::into_record).transpose()
     }
 
+    /// Whether any token was ever made (revoked ones count: revoking every token must not
+    /// open a server that was open only before its first token).
+    pub async fn tokens_were_made(&self) -> Result<bool> {
+        let n: i64 = with_backend!(self, |pools, d| {
+            sqlx::query_scalar("SELECT COUNT(*) FROM (SELECT 1 FROM tokens LIMIT 1) AS any_token")
+                .fetch_one(&pools.read)
+                .await?
+        });
+        Ok(n > 0)
+    }
+
     /// Whether any token is not revoked.
     pub async fn active_tokens_exist(&self) -> Result<bool> {
         let n: i64 = with_backend!(self, |pools, d| {
