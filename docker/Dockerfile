@@ -8,7 +8,7 @@ RUN apt-get update \
  && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY . .
-RUN cargo build --release --locked --bin ubo --bin grasp-sim
+RUN cargo build --release --locked -p ubo -p grasp-sim
 
 FROM debian:bookworm-slim AS runtime-base
 RUN apt-get update \
@@ -33,7 +33,9 @@ VOLUME ["/data"]
 ENV UBO_DB=/data/ubo.db \
     UBO_ADDR=0.0.0.0:8080
 EXPOSE 8080
+# The probe goes to the port UBO_ADDR names, by a loopback name (which the Host check always
+# accepts, whatever --allowed-host says).
 HEALTHCHECK --interval=10s --timeout=3s --start-period=5s --retries=3 \
-  CMD curl -fsS http://127.0.0.1:8080/healthz || exit 1
+  CMD curl -fsS "http://127.0.0.1:${UBO_ADDR##*:}/healthz" || exit 1
 ENTRYPOINT ["ubo"]
 CMD ["serve"]

@@ -102,6 +102,10 @@ configs:
               proxy_pass http://ubo;
               proxy_http_version 1.1;
               proxy_set_header Connection "";
+              # The host the browser named, port included: the server compares a browser's
+              # Origin with it (nginx would otherwise send "ubo", and the dashboard's
+              # predictions would be refused as cross-origin).
+              proxy_set_header Host $http_host;
               # Engine calls may take minutes (the server's own limits stop them).
               proxy_read_timeout 330s;
               # Only a request that never reached a replica is retried on the other: POSTs are

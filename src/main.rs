@@ -35,7 +35,12 @@ enum Command {
         /// The database: a SQLite file (a path or sqlite:PATH; created, and migrated, at start)
         /// or a PostgreSQL URL (postgres://user:password@host:port/database; migrated at start;
         /// any number of servers may share it).
-        #[arg(long, env = "UBO_DB", default_value = "./ubo.db")]
+        #[arg(
+            long,
+            env = "UBO_DB",
+            hide_env_values = true,
+            default_value = "./ubo.db"
+        )]
         db: Location,
         /// `process`: a told result survives the server being killed (SQLite synchronous=NORMAL;
         /// on PostgreSQL the database server's synchronous_commit); `power`: it also survives a
@@ -51,7 +56,13 @@ enum Command {
     /// API tokens, in the server's database.
     Token {
         /// The server's database: a SQLite file or a PostgreSQL URL.
-        #[arg(long, env = "UBO_DB", default_value = "./ubo.db", global = true)]
+        #[arg(
+            long,
+            env = "UBO_DB",
+            hide_env_values = true,
+            default_value = "./ubo.db",
+            global = true
+        )]
         db: Location,
         #[command(subcommand)]
         command: TokenCommand,
@@ -239,7 +250,6 @@ async fn main() -> anyhow::Result<()> {
         } => {
             let listener = tokio::net::TcpListener::bind(&addr).await?;
             let loopback = listener.local_addr()?.ip().is_loopback();
-            tracing::info!(addr = %listener.local_addr()?, %db, ?durability, "listening");
             let config = ServerConfig {
                 durability: durability.into(),
                 allowed_hosts: limits.allowed_hosts,

@@ -27,11 +27,14 @@ pub struct Access {
 
 impl Access {
     /// The policy of a server bound to `addr`: on a loopback address, requests must name a
-    /// loopback host or one of `hosts`; elsewhere, one of `hosts` when any are given. Browsers
-    /// may call cross-origin from `origins` only.
+    /// loopback host or one of `hosts`; elsewhere, one of `hosts` or a loopback name when any
+    /// hosts are given. A loopback name is always safe to answer: a page that rebinds its DNS
+    /// to this machine still names its own domain, and a probe on the machine itself (a
+    /// container's health check) names 127.0.0.1. Browsers may call cross-origin from
+    /// `origins` only.
     pub fn new(addr: SocketAddr, hosts: &[String], origins: &[String]) -> Self {
         let mut allowed: Vec<String> = hosts.iter().map(|h| h.to_ascii_lowercase()).collect();
-        if addr.ip().is_loopback() {
+        if addr.ip().is_loopback() || !allowed.is_empty() {
             allowed.extend(LOOPBACK_NAMES.iter().map(|h| (*h).to_owned()));
         }
         Self {
@@ -185,6 +188,17 @@ mod tests {
         assert!(b.check_host(&headers(&[("host", "lab-pc:8080")])).is_ok());
         let open = Access::new("0.0.0.0:8080".parse().unwrap(), &[], &[]);
         assert!(open.check_host(&headers(&[("host", "anything")])).is_ok());
+        // A server on every address told its public name still answers a probe on the machine
+        // itself (a container's health check), and nothing else.
+        let public = Access::new("0.0.0.0:8080".parse().unwrap(), &["ubo.lab".into()], &[]);
+        for ok in ["ubo.lab", "127.0.0.1:8080", "localhost"] {
+            assert!(public.check_host(&headers(&[("host", ok)])).is_ok(), "{ok}");
+        }
+        assert!(
+            public
+                .check_host(&headers(&[("host", "other.lab")]))
+                .is_err()
+        );
     }
 
     #[test]

@@ -154,7 +154,7 @@ pub struct ServerConfig {
     pub requests: RequestLimits,
     /// The longest one engine call may run.
     pub engine_timeout: Duration,
-    /// Whether calls need no token while none exists (see [`Gate`]): true on a loopback
+    /// Whether calls need no token while none was made (see [`Gate`]): true on a loopback
     /// address; elsewhere the server refuses to start without a token unless this is set.
     pub open_without_tokens: bool,
     /// An admin token to store at start if the database does not hold it yet.
@@ -242,6 +242,13 @@ pub async fn serve(
         limits: config.requests,
     };
     let sweeper = tokio::spawn(sweep_leases(service.clone()));
+    // Only now, with every start-up check passed: a supervisor reading the log can trust it.
+    tracing::info!(
+        addr = %listener.local_addr()?,
+        db = %config.db,
+        durability = ?config.durability,
+        "listening"
+    );
     listen::serve(
         listener,
         router(state),

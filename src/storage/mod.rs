@@ -127,20 +127,37 @@ impl From<String> for Location {
     }
 }
 
-/// The location as it can be logged: a PostgreSQL URL without its password.
+/// The location as it can be logged: a PostgreSQL URL without its password, whether in the
+/// user part (`user:secret@host`) or in the query (`?password=secret`).
 impl std::fmt::Display for Location {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Self::Sqlite(path) => write!(f, "{}", path.display()),
             Self::Postgres(url) => {
                 let (scheme, rest) = url.split_once("://").unwrap_or(("postgres", url));
+                let (rest, query) = rest
+                    .split_once('?')
+                    .map_or((rest, None), |(r, q)| (r, Some(q)));
                 match rest.split_once('@') {
                     Some((user, host)) if user.contains(':') => {
                         let user = user.split_once(':').map_or(user, |(u, _)| u);
-                        write!(f, "{scheme}://{user}:***@{host}")
+                        write!(f, "{scheme}://{user}:***@{host}")?;
                     }
-                    _ => write!(f, "{url}"),
+                    _ => write!(f, "{scheme}://{rest}")?,
                 }
+                let Some(query) = query else {
+                    return Ok(());
+                };
+                let pairs: Vec<String> = query
+                    .split('&')
+                    .map(|pair| match pair.split_once('=') {
+                        Some((key, _)) if key.eq_ignore_ascii_case("password") => {
+                            format!("{key}=***")
+                        }
+                        _ => pair.to_owned(),
+                    })
+                    .collect();
+                write!(f, "?{}", pairs.join("&"))
             }
         }
     }
@@ -298,6 +315,23 @@ mod golden {
     /// The same with a fit on 13 observations that a stop left part-way: each particle's chain
     /// as it was left (a server that does not know `unfinished` reads the complete fit).
     const UNFINISHED: &str = r#"{"observations":12,"particles":[[-1.2039728043259361,0.1,-0.30000000000000004]],"unfinished":{"observations":13,"chains":[{"theta":[0.5,-0.25,2.0],"sweeps_left":40,"stream_position":18446744073709551615}]}}"#;
+
+    #[test]
+    fn a_logged_location_shows_no_password() {
+        for (url, shown) in [
+            (
+                "postgres://ubo:s3cret@db:5432/ubo",
+                "postgres://ubo:***@db:5432/ubo",
+            ),
+            (
+                "postgres://ubo@db/ubo?sslmode=disable&password=s3cret",
+                "postgres://ubo@db/ubo?sslmode=disable&password=***",
+            ),
+            ("postgres://db/ubo", "postgres://db/ubo"),
+        ] {
+            assert_eq!(super::Location::parse(url).to_string(), shown);
+        }
+    }
 
     #[test]
     fn stored_settings_json_is_pinned() {
