@@ -114,13 +114,25 @@ impl Error {
 pub type Result<T> = std::result::Result<T, Error>;
 
 /// A client of one server. Cheap to clone (connections are pooled and shared).
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct Client {
     http: reqwest::Client,
     base: String,
     token: Option<String>,
     timeout: Duration,
     retry: RetryPolicy,
+}
+
+/// Shows whether a token is set, never the token.
+impl std::fmt::Debug for Client {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Client")
+            .field("base", &self.base)
+            .field("token", &self.token.as_ref().map(|_| "<hidden>"))
+            .field("timeout", &self.timeout)
+            .field("retry", &self.retry)
+            .finish_non_exhaustive()
+    }
 }
 
 /// The environment variable a client's API token comes from when none is given.
@@ -318,11 +330,15 @@ impl Client {
         Ok((decode("POST", &path, response).await?, engine))
     }
 
-    /// Tells a trial's outcome.
+    /// Tells a trial's outcome: a measurement patiently (it must not be lost), an abandon as
+    /// other retry-safe calls are (nothing is lost if it fails: the lease runs out).
     pub async fn tell(&self, study: Id, trial: Id, outcome: Outcome) -> Result<Trial> {
         let path = format!("/v1/studies/{study}/trials/{trial}/tell");
-        self.post_as(&path, &TellRequest { outcome }, Repeat::Patient)
-            .await
+        let repeat = match outcome {
+            Outcome::Abandoned {} => Repeat::Safe,
+            _ => Repeat::Patient,
+        };
+        self.post_as(&path, &TellRequest { outcome }, repeat).await
     }
 
     /// Extends a pending trial's lease (see the study's `lease_seconds`).
@@ -333,7 +349,9 @@ impl Client {
     }
 
     /// Heartbeats a trial every `every` until the returned guard is dropped (a task on the
-    /// current tokio runtime; failed heartbeats are retried at the next tick).
+    /// current tokio runtime; failed heartbeats are retried at the next tick), or until the
+    /// server answers that the trial has no lease to extend (404, or 409: told, or expired),
+    /// which [`KeepAlive::ended`] then says.
     pub fn keep_alive(&self, study: Id, trial: Id, every: Duration) -> KeepAlive {
         let client = self.clone();
         KeepAlive(tokio::spawn(async move {
@@ -341,7 +359,11 @@ impl Client {
             tick.tick().await;
             loop {
                 tick.tick().await;
-                let _ = client.heartbeat(study, trial).await;
+                if let Err(e) = client.heartbeat(study, trial).await
+                    && matches!(e.status(), Some(404 | 409))
+                {
+                    return;
+                }
             }
         }))
     }
@@ -492,6 +514,13 @@ impl Client {
 /// Heartbeats a trial while it lives (see [`Client::keep_alive`]); dropping it stops them.
 #[derive(Debug)]
 pub struct KeepAlive(tokio::task::JoinHandle<()>);
+
+impl KeepAlive {
+    /// Whether the heartbeats stopped because the trial has no lease left to extend.
+    pub fn ended(&self) -> bool {
+        self.0.is_finished()
+    }
+}
 
 impl Drop for KeepAlive {
     fn drop(&mut self) {

@@ -143,6 +143,11 @@ async fn only_calls_that_are_safe_to_repeat_are_repeated() {
     sent!("ask without", 1, |c| c.ask(1, &wire::AskRequest::default()));
     let patient = 1 + ubo_client::PATIENT_RETRIES;
     sent!("tell", patient, |c| c.tell(1, 2, outcome.clone()));
+    sent!("abandon", tries, |c| c.tell(
+        1,
+        2,
+        wire::Outcome::Abandoned {}
+    ));
     sent!("heartbeat", tries, |c| c.heartbeat(1, 2));
     let predict = wire::PredictRequest {
         points: vec![point()],
@@ -167,7 +172,27 @@ async fn only_calls_that_are_safe_to_repeat_are_repeated() {
     sent!("delete a study", 1, |c| c.delete_study(1));
     sent!("create a token", 1, |c| c
         .create_token("t", wire::TokenScope::Write));
-    assert_eq!(checked, 11);
+    assert_eq!(checked, 12);
+}
+
+/// Heartbeats go on through server trouble and stop once the trial has no lease to extend.
+#[tokio::test]
+async fn heartbeats_stop_when_the_trial_has_no_lease() {
+    let every = Duration::from_millis(5);
+    let (base, count) = failing_with("409 Conflict", u32::MAX).await;
+    let beats = client(&base).keep_alive(1, 2, every);
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert!(beats.ended());
+    assert_eq!(
+        count.load(Ordering::SeqCst),
+        1,
+        "one heartbeat, answered 409"
+    );
+    let (base, count) = stand_in(u32::MAX).await;
+    let beats = client(&base).keep_alive(1, 2, every);
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert!(!beats.ended(), "503s are no reason to stop");
+    assert!(count.load(Ordering::SeqCst) > 1 + FAST.retries);
 }
 
 #[tokio::test]

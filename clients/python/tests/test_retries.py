@@ -218,6 +218,11 @@ def test_default_url(monkeypatch: pytest.MonkeyPatch) -> None:
         assert client.url == ubo.DEFAULT_URL == "http://127.0.0.1:8080"
 
 
+def test_a_url_without_its_scheme_is_refused_at_once() -> None:
+    with pytest.raises(ValueError, match="http://"):
+        ubo.Client("127.0.0.1:8080")
+
+
 def test_problem_errors_pickle_and_print() -> None:
     import pickle
 

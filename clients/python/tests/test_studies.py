@@ -266,3 +266,25 @@ def test_dataframe_without_pandas_says_how_to_get_it(study: ubo.Study, monkeypat
     monkeypatch.setattr(builtins, "__import__", no_pandas)
     with pytest.raises(ImportError, match=r"pip install 'ubo-client\[pandas\]'"):
         study.trials_dataframe()
+
+
+def test_numpy_numbers_are_numbers(study: ubo.Study) -> None:
+    """A robot's measurements and points often come as numpy scalars: they are told, imported
+    and predicted as Python's own numbers (a numpy quality was once refused after the grasp
+    was evaluated, and the trial abandoned)."""
+    np = pytest.importorskip("numpy")
+    best = study.optimize(lambda p: np.float32(p["x"] * 0.1), n_trials=1)
+    assert best.observed is not None and isinstance(best.observed.value, float)
+    hit, measured = study.ask(2)
+    hit.tell(collision=np.int64(2))
+    assert hit.outcome == ubo.Outcome.collision(2)
+    measured.tell(np.float64(0.25))
+    assert measured.quality == 0.25
+    assert ubo.Collision(np.int32(3)).contacts == 3
+    imported = study.import_trial({"x": np.float32(0.5), "y": np.int64(1)}, np.float32(0.75))
+    assert (imported.params, imported.quality) == ({"x": 0.5, "y": 1.0}, 0.75)
+    assert len(study.predict([{"x": np.float64(0.1), "y": np.float32(0.2)}])) == 1
+    with pytest.raises(TypeError):
+        ubo.Outcome.quality(np.bool_(True))
+    with pytest.raises(ValueError):
+        ubo.Outcome.collision(np.int64(-1))

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import email.utils
 import json
+import numbers
 import random
 import time
 from datetime import datetime, timezone
@@ -138,11 +139,15 @@ class Http:
         raises :class:`ProblemError`, no answer :class:`ConnectionFailed`."""
         attempt = 0
         url = f"{self.base_url}{path}"
+        content = None if json_body is None else encode_json(json_body)
+        headers = None if content is None else {"Content-Type": "application/json"}
         retries = max(self.retries, PATIENT_RETRIES) if patient and self.retries > 0 else self.retries
         retried = _RETRIED_TRANSPORT_ERRORS + ((httpx.TimeoutException,) if patient else ())
         while True:
             try:
-                response = self._client.request(method, path, json=json_body, params=params)
+                response = self._client.request(
+                    method, path, content=content, headers=headers, params=params
+                )
             except httpx.TransportError as e:
                 if retry_safe and attempt < retries and isinstance(e, retried):
                     time.sleep(self.delay(attempt))
@@ -187,6 +192,22 @@ class Http:
                 status=response.status_code,
                 body=response.text,
             ) from e
+
+
+def encode_json(body: Any) -> bytes:
+    """A request body as JSON, as httpx encodes one (compact, UTF-8, no NaN or infinity), with
+    numbers of other numeric types (numpy's ``float32``, ``int64``...) written as Python's: a
+    robot's measurements and points often come as numpy scalars."""
+
+    def plain(value: Any) -> Any:
+        if isinstance(value, numbers.Integral) and not isinstance(value, bool):
+            return int(value)
+        if isinstance(value, numbers.Real):
+            return float(value)
+        raise TypeError(f"Object of type {type(value).__name__} is not JSON serializable")
+
+    text = json.dumps(body, default=plain, ensure_ascii=False, separators=(",", ":"), allow_nan=False)
+    return text.encode("utf-8")
 
 
 def problem(method: str, url: str, response: httpx.Response) -> ProblemError:

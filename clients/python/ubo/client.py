@@ -57,6 +57,8 @@ class Client:
         max_backoff: float = 10.0,
     ) -> None:
         url = url or os.environ.get(URL_ENV, "").strip() or DEFAULT_URL
+        if not url.startswith(("http://", "https://")):
+            raise ValueError(f"a server URL starts with http:// or https://, got {url!r}")
         if token is None:
             token = os.environ.get(TOKEN_ENV, "").strip() or None
         self.url = url.rstrip("/")

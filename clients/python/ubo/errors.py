@@ -21,6 +21,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Dict, List, Optional, Type
 
+from .types import contact_count
+
 
 class UboError(Exception):
     """Base class of every error the client raises."""
@@ -183,7 +185,6 @@ class Collision(Exception):
     lease context manager (:meth:`ubo.Trial.leased`) tell it as a collision outcome."""
 
     def __init__(self, contacts: int = 1) -> None:
-        if isinstance(contacts, bool) or not isinstance(contacts, int) or contacts < 0:
-            raise ValueError(f"contacts must be a whole number >= 0, got {contacts!r}")
+        contacts = contact_count(contacts)
         super().__init__(f"collision with {contacts} contact(s)")
         self.contacts = contacts

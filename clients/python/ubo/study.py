@@ -88,7 +88,8 @@ class Trial:
     created_at: Optional[datetime]
     finished_at: Optional[datetime]
     lease_expires_at: Optional[datetime]
-    """Until when the trial is held (pending trials only); a heartbeat extends it."""
+    """Until when the trial is held: for a pending trial, when its lease runs out (a heartbeat
+    extends it); for an expired one, when it ran out; ``None`` once told."""
     resumed: bool
     """True when ask gave this trial back because its ``client_id`` still held it."""
     unsent_outcome: Optional[Outcome]

@@ -9,6 +9,7 @@ unit cube, in the study's parameter order. Times are timezone-aware :class:`date
 from __future__ import annotations
 
 import math
+import numbers
 import re
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -101,8 +102,9 @@ class Outcome:
 
     @classmethod
     def quality(cls, value: float) -> "Outcome":
-        """A measured quality, maximised as is; finite, within +-1e100."""
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
+        """A measured quality, maximised as is; finite, within +-1e100. Any real number type
+        will do (``float``, ``int``, numpy's ``float32`` or ``int64``...), not a ``bool``."""
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
             raise TypeError(f"a quality is a number, got {value!r}")
         value = float(value)
         if not math.isfinite(value):
@@ -112,14 +114,13 @@ class Outcome:
     @classmethod
     def collision(cls, contacts: int) -> "Outcome":
         """The hand collided; ``contacts`` links and palm intersected the object."""
-        if isinstance(contacts, bool) or not isinstance(contacts, int) or contacts < 0:
-            raise ValueError(f"contacts must be a whole number >= 0, got {contacts!r}")
-        return cls("collision", contacts=contacts)
+        return cls("collision", contacts=contact_count(contacts))
 
     @classmethod
     def failed(cls, reason: str) -> "Outcome":
         """The parameters made the trial impossible to evaluate; left out of the model. The
-        server takes reasons of up to 1000 bytes; longer ones are cut here."""
+        server takes reasons of up to 1000 characters; longer ones are cut here (to 1000
+        bytes, which is never more)."""
         return cls("failed", reason=_cut(str(reason), 1000))
 
     @classmethod
@@ -148,6 +149,14 @@ class Outcome:
             contacts=None if contacts is None else int(contacts),
             reason=None if reason is None else str(reason),
         )
+
+
+def contact_count(contacts: Any) -> int:
+    """``contacts`` as a Python ``int``: a whole number >= 0 of any integer type (``int``,
+    numpy's ``int64``...), not a ``bool``."""
+    if isinstance(contacts, bool) or not isinstance(contacts, numbers.Integral) or contacts < 0:
+        raise ValueError(f"contacts must be a whole number >= 0, got {contacts!r}")
+    return int(contacts)
 
 
 def _cut(text: str, max_bytes: int) -> str:
