@@ -47,6 +47,24 @@ struct Common {
     noise: f64,
 }
 
+/// A grid's points per axis: at least 2 (both ends of the range), at most 1000.
+fn grid_size(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(n) if (2..=1000).contains(&n) => Ok(n),
+        Ok(n) => Err(format!("{n} is not between 2 and 1000")),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+/// A finite number of mm.
+fn finite_mm(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(v) => Err(format!("{v} is not a finite number of mm")),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
 impl Common {
     fn sim(&self, lift: bool) -> Simulator {
         let mut c = SimConfig::default();
@@ -83,13 +101,13 @@ enum Cmd {
         #[command(flatten)]
         common: Common,
         /// The fixed retreat dz (mm); default: the object's 2-D plane.
-        #[arg(long)]
+        #[arg(long, value_parser = finite_mm)]
         z: Option<f64>,
-        /// Grid columns (dx).
-        #[arg(long, default_value_t = 41)]
+        /// Grid columns (dx), 2 to 1000.
+        #[arg(long, default_value_t = 41, value_parser = grid_size)]
         nx: usize,
-        /// Grid rows (dy).
-        #[arg(long, default_value_t = 41)]
+        /// Grid rows (dy), 2 to 1000.
+        #[arg(long, default_value_t = 41, value_parser = grid_size)]
         ny: usize,
         /// Output PNG.
         #[arg(long, default_value = "map.png")]
@@ -100,8 +118,8 @@ enum Cmd {
     Bench {
         #[command(flatten)]
         common: Common,
-        /// Grid points per axis.
-        #[arg(long, default_value_t = 8)]
+        /// Grid points per axis, 2 to 1000.
+        #[arg(long, default_value_t = 8, value_parser = grid_size)]
         n: usize,
         /// Only this object (default: all three).
         #[arg(long)]
@@ -272,12 +290,7 @@ fn main() -> Result<()> {
                 ..grasp_sim::experiment::robust::Effort::FULL
             };
             let t = std::time::Instant::now();
-            let r = grasp_sim::experiment::robust::robust_maximum(
-                common.object,
-                common.sim(false).config.measure,
-                dims,
-                effort,
-            );
+            let r = grasp_sim::experiment::robust::robust_maximum(&common.sim(false), dims, effort);
             eprintln!("{:.1} s", t.elapsed().as_secs_f64());
             println!("{}", serde_json::to_string(&r)?);
         }

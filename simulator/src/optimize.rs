@@ -52,7 +52,8 @@ pub enum OnOff {
 }
 
 /// How the server chooses the kernel hyperparameters.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
 pub enum HyperArg {
     /// Marginalised by MCMC with the engine's defaults (the paper's).
     Mcmc,
@@ -75,7 +76,7 @@ pub fn wire_name<T: Serialize>(value: &T) -> String {
 
 /// The study settings that differ between the paper's set-up and the server's defaults; unset,
 /// the server's defaults apply.
-#[derive(clap::Args, Clone, Debug, Default, PartialEq)]
+#[derive(clap::Args, Clone, Debug, Default, PartialEq, Serialize)]
 pub struct EngineOptions {
     /// The paper's set-up: absolute penalty, no separation from observed points, a zero prior
     /// mean (the stagnation guard stays on, as in the paper's runs). The options below override
@@ -396,22 +397,14 @@ fn create_study(client: &Client, args: &Args, sim: &Simulator) -> Result<Study> 
     if args.init + args.iterations == 0 {
         bail!("nothing to do: --init and --iterations are both 0");
     }
-    let b = sim.bounds();
-    let axis = |name: &str, r: [f64; 2]| ParameterSpec {
-        name: name.into(),
-        low: r[0],
-        high: r[1],
-    };
-    let mut parameters = vec![axis("dx", b.x), axis("dy", b.y)];
+    let parameters = grasp_parameters(sim, args.dims);
     let mut metadata = serde_json::json!({
         "client": "grasp-sim optimize",
         "object": args.object,
         "dims": args.dims,
         "measure": args.measure,
     });
-    if args.dims == 3 {
-        parameters.push(axis("dz", b.z));
-    } else {
+    if args.dims != 3 {
         metadata["dz"] = serde_json::json!(sim.z_2d());
     }
     let create = StudyCreate {
@@ -432,6 +425,22 @@ fn create_study(client: &Client, args: &Args, sim: &Simulator) -> Result<Study> 
     };
     let create = args.engine.apply(create);
     Ok(client.block(client.api().create_study(&create))?)
+}
+
+/// The parameters of a grasp study on `sim` in `dims` (2 or 3) dimensions: the hand's offsets
+/// dx, dy (and dz) over the simulator's search box, in mm.
+fn grasp_parameters(sim: &Simulator, dims: u8) -> Vec<ParameterSpec> {
+    let b = sim.bounds();
+    let axis = |name: &str, r: [f64; 2]| ParameterSpec {
+        name: name.into(),
+        low: r[0],
+        high: r[1],
+    };
+    let mut parameters = vec![axis("dx", b.x), axis("dy", b.y)];
+    if dims == 3 {
+        parameters.push(axis("dz", b.z));
+    }
+    parameters
 }
 
 /// A simulator of `object` reporting `measure`.
@@ -460,7 +469,30 @@ fn study_simulator(study: &Study, args: &Args) -> Result<Simulator> {
             .with_context(|| format!("study {}: measure {m:?}", study.id))?,
         None => args.measure,
     };
-    Ok(simulator(object, measure))
+    let sim = simulator(object, measure);
+    // The server's unit points are mapped onto the simulator's box: a study over other
+    // parameters would be simulated at poses it never handed out.
+    let dims = match study.parameters.len() {
+        3 => 3,
+        _ => 2,
+    };
+    let expected = grasp_parameters(&sim, dims);
+    if study.parameters != expected {
+        let show = |ps: &[ParameterSpec]| {
+            ps.iter()
+                .map(|p| format!("{} in [{}, {}]", p.name, p.low, p.high))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        bail!(
+            "study {} is not a grasp study of the {object}: its parameters are {}; grasp-sim \
+             simulates {} (mm) for it",
+            study.id,
+            show(&study.parameters),
+            show(&expected)
+        );
+    }
+    Ok(sim)
 }
 
 /// Runs one optimisation against the server and writes its CSV, with its own progress bar.

@@ -54,10 +54,16 @@ impl Offset {
 
 impl std::str::FromStr for Offset {
     type Err = String;
-    /// `dx,dy` (dz = 0) or `dx,dy,dz`, mm.
+    /// `dx,dy` (dz = 0) or `dx,dy,dz`, mm, each finite.
     fn from_str(s: &str) -> Result<Self, String> {
         let v: Result<Vec<f64>, _> = s.split(',').map(|t| t.trim().parse::<f64>()).collect();
-        match v.map_err(|e| format!("offset {s:?}: {e}"))?.as_slice() {
+        let v = v.map_err(|e| format!("offset {s:?}: {e}"))?;
+        if v.iter().any(|c| !c.is_finite()) {
+            return Err(format!(
+                "offset {s:?}: every coordinate must be a finite number of mm"
+            ));
+        }
+        match v.as_slice() {
             [x, y] => Ok(Offset::new(*x, *y, 0.0)),
             [x, y, z] => Ok(Offset::new(*x, *y, *z)),
             _ => Err(format!("offset {s:?}: expected dx,dy or dx,dy,dz")),

@@ -70,4 +70,43 @@ fn quick_experiment_in_two_shards_then_resumed() {
     args.shard = "1/1".parse().unwrap();
     let again = experiment::run(&args).expect("resume");
     assert_eq!((again.ran, again.skipped), (0, all));
+
+    // The directory's runs were made with these settings: others are refused, not reported
+    // under the new options (the same trial count split otherwise included).
+    let mut epsilon = args.clone();
+    epsilon.measure = grasp_sim::Measure::Epsilon;
+    let mut split = args.clone();
+    (split.init, split.iterations) = (Some(30), Some(30));
+    let mut paper = args.clone();
+    paper.engine.paper = true;
+    for other in [epsilon, split, paper] {
+        let refused = experiment::run(&other).unwrap_err().to_string();
+        assert!(refused.contains("other settings"), "{refused}");
+    }
+}
+
+#[test]
+fn a_configuration_or_object_named_twice_is_run_once() {
+    let mut args = experiment::Args::new("unused");
+    args.runs = Some(2);
+    args.configurations = Some(vec![
+        "3d-ubo-cp".into(),
+        "3d-bo-cp".into(),
+        "3d-ubo-cp".into(),
+    ]);
+    args.objects = Some(vec![ObjectKind::Mug, ObjectKind::Mug]);
+    let names: Vec<String> = experiment::plan(&args)
+        .unwrap()
+        .iter()
+        .map(|r| r.name())
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "3d-ubo-cp-mug-run1",
+            "3d-bo-cp-mug-run1",
+            "3d-ubo-cp-mug-run2",
+            "3d-bo-cp-mug-run2"
+        ]
+    );
 }

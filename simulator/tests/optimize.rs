@@ -121,6 +121,45 @@ fn http_errors_carry_the_problem() {
     server.stop().unwrap();
 }
 
+/// A study made over the API with parameters of its own is refused before any ask: its unit
+/// points mapped onto the simulator's box would be simulated at poses it never handed out
+/// (and a 1-D one crashed the simulator with a trial leased).
+#[test]
+fn a_study_over_other_parameters_is_refused() {
+    let (server, _db) = server();
+    let client = Client::new(server.base()).unwrap();
+    let spec = |name: &str, low: f64, high: f64| ParameterSpec {
+        name: name.into(),
+        low,
+        high,
+    };
+    for parameters in [
+        vec![spec("x", 0.0, 1.0)],
+        vec![spec("dx", -5.0, 5.0), spec("dy", 0.0, 10.0)],
+    ] {
+        let study = client
+            .block(client.api().create_study(&StudyCreate {
+                metadata: Some(serde_json::json!({"object": "glass"})),
+                ..StudyCreate::new("not grasp-sim's", parameters)
+            }))
+            .unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_grasp-sim"))
+            .args(["optimize", "--server", server.base(), "--quiet"])
+            .args(["--study", &study.id.to_string()])
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{stderr}");
+        assert!(
+            stderr.contains("is not a grasp study of the glass"),
+            "{stderr}"
+        );
+        let progress = client.block(client.api().progress(study.id)).unwrap();
+        assert_eq!(progress.asked, 0, "nothing asked");
+    }
+    server.stop().unwrap();
+}
+
 /// Two `grasp-sim optimize --study` processes work on one study until its budget is spent:
 /// every trial is told exactly once, by one of them, and no point is handed out twice.
 #[test]

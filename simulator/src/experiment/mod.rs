@@ -241,10 +241,11 @@ impl RunSpec {
 }
 
 /// Every run of the experiment, interleaved so that a partial experiment (or one shard) covers
-/// all configurations and objects: run 1 of everything, then run 2, and so on.
+/// all configurations and objects: run 1 of everything, then run 2, and so on. A configuration
+/// or object named twice is run once.
 pub fn plan(args: &Args) -> Result<Vec<RunSpec>> {
-    let configurations = args.configurations()?;
-    let objects = args.objects.clone().unwrap_or(ObjectKind::ALL.to_vec());
+    let configurations = first_of_each(args.configurations()?);
+    let objects = first_of_each(args.objects.clone().unwrap_or(ObjectKind::ALL.to_vec()));
     let mut runs = Vec::new();
     for run in 1..=args.runs() {
         for &configuration in &configurations {
@@ -260,6 +261,17 @@ pub fn plan(args: &Args) -> Result<Vec<RunSpec>> {
     Ok(runs)
 }
 
+/// `items` without repeats, in the order of their first appearance.
+fn first_of_each<T: PartialEq>(items: Vec<T>) -> Vec<T> {
+    let mut kept = Vec::new();
+    for item in items {
+        if !kept.contains(&item) {
+            kept.push(item);
+        }
+    }
+    kept
+}
+
 /// This shard's part of `runs`: every N-th, starting at the i-th.
 pub fn shard(runs: Vec<RunSpec>, shard: Shard) -> Vec<RunSpec> {
     runs.into_iter()
@@ -272,6 +284,51 @@ pub fn shard(runs: Vec<RunSpec>, shard: Shard) -> Vec<RunSpec> {
 /// The directory of the per-run CSVs.
 pub fn runs_dir(out: &Path) -> PathBuf {
     out.join("runs")
+}
+
+/// The options a run's CSV depends on besides its name (configuration, object, run): the
+/// measure, the hyperparameters, the engine options and the trials' split into design and
+/// model-based ones. An output directory holds runs of one setting: [`run`] records it in
+/// `OUT/experiment.json` and refuses other settings there, so that a resumed experiment never
+/// reports runs made one way under the options of another.
+fn run_settings(args: &Args) -> serde_json::Value {
+    serde_json::json!({
+        "measure": args.measure,
+        "hyperparameters": args.hyperparameters,
+        "engine": args.engine,
+        "init": args.init(),
+        "iterations": args.iterations(),
+    })
+}
+
+/// Records `settings` in `OUT/experiment.json`, or checks them against those recorded there.
+/// (A directory written before the file existed takes the settings of the first run that
+/// finds it.)
+fn record_settings(out: &Path, settings: &serde_json::Value) -> Result<()> {
+    let path = out.join("experiment.json");
+    match std::fs::read_to_string(&path) {
+        Ok(text) => {
+            let recorded: serde_json::Value = serde_json::from_str(&text).with_context(|| {
+                format!("{} is not the settings file it should be", path.display())
+            })?;
+            if &recorded != settings {
+                bail!(
+                    "{} holds runs made with other settings (use another --out, or the options \
+                     of those runs):\n  there: {recorded}\n  now:   {settings}",
+                    out.display()
+                );
+            }
+            Ok(())
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            // Written whole, then renamed: shards starting together write the same bytes.
+            let partial = out.join(format!("experiment.json.{}", std::process::id()));
+            std::fs::write(&partial, serde_json::to_string_pretty(settings)? + "\n")
+                .with_context(|| format!("writing {}", partial.display()))?;
+            std::fs::rename(&partial, &path).with_context(|| format!("writing {}", path.display()))
+        }
+        Err(e) => Err(e).with_context(|| format!("reading {}", path.display())),
+    }
 }
 
 /// Whether `path` holds a run of `trials` rows (written whole, see [`optimize::write_csv`]).
@@ -295,6 +352,7 @@ pub fn run(args: &Args) -> Result<Outcome> {
     let start = std::time::Instant::now();
     let dir = runs_dir(&args.out);
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    record_settings(&args.out, &run_settings(args))?;
     let trials = args.init() + args.iterations();
     let (todo, done): (Vec<RunSpec>, Vec<RunSpec>) = shard(plan(args)?, args.shard)
         .into_iter()
@@ -413,7 +471,8 @@ fn robust_maxima(args: &Args) -> Result<Vec<robust::RobustMaximum>> {
                 if !args.quiet {
                     eprintln!("robust maximum of the {object} in {dims}-D ...");
                 }
-                let r = robust::robust_maximum(object, args.measure, dims, effort);
+                let sim = optimize::simulator(object, args.measure);
+                let r = robust::robust_maximum(&sim, dims, effort);
                 known.retain(|k| !same(k));
                 known.push(r.clone());
                 std::fs::write(&path, serde_json::to_string_pretty(&known)?)

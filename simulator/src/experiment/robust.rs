@@ -13,8 +13,8 @@
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::optimize::{mc_seed, monte_carlo_samples, simulator, true_quality};
-use crate::{Measure, ObjectKind, Offset};
+use crate::optimize::{mc_seed, monte_carlo_samples, true_quality};
+use crate::{Measure, ObjectKind, Offset, Simulator};
 
 /// The effort of one robust-maximum search.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -66,14 +66,11 @@ const SEED_GRID: u64 = 0x6772_6964;
 const SEED_SHORTLIST: u64 = 0x7368_6f72;
 const SEED_CHECK: u64 = 0x6368_6563;
 
-/// The robust maximum of `object` with `measure` over its `dims`-D search box.
-pub fn robust_maximum(
-    object: ObjectKind,
-    measure: Measure,
-    dims: u8,
-    effort: Effort,
-) -> RobustMaximum {
-    let sim = simulator(object, measure);
+/// The robust maximum of the simulator's object and measure over its `dims`-D search box, on
+/// its hand-closing and quality settings (the experiment's are the defaults; its quality noise
+/// plays no part: the true quality is evaluated).
+pub fn robust_maximum(sim: &Simulator, dims: u8, effort: Effort) -> RobustMaximum {
+    let (object, measure) = (sim.object.kind, sim.config.measure);
     let d = usize::from(dims);
     let n = effort.grid;
     let axis = |i: usize| i as f64 / (n - 1) as f64;
@@ -90,7 +87,7 @@ pub fn robust_maximum(
         .collect();
     let nominal: Vec<f64> = grid
         .par_iter()
-        .map(|u| true_quality(&sim, u, mc_seed(SEED_GRID, u)))
+        .map(|u| true_quality(sim, u, mc_seed(SEED_GRID, u)))
         .collect();
     let mut order: Vec<usize> = (0..grid.len()).collect();
     order.sort_by(|&a, &b| nominal[b].total_cmp(&nominal[a]).then(a.cmp(&b)));
@@ -101,7 +98,7 @@ pub fn robust_maximum(
             let u = &grid[i];
             (
                 i,
-                monte_carlo_samples(&sim, u, mc_seed(SEED_SHORTLIST, u), effort.samples).mean,
+                monte_carlo_samples(sim, u, mc_seed(SEED_SHORTLIST, u), effort.samples).mean,
             )
         })
         .collect();
@@ -117,7 +114,7 @@ pub fn robust_maximum(
             let samples = 10 * effort.samples;
             (
                 i,
-                monte_carlo_samples(&sim, u, mc_seed(SEED_CHECK, u), samples).mean,
+                monte_carlo_samples(sim, u, mc_seed(SEED_CHECK, u), samples).mean,
             )
         })
         .fold(
