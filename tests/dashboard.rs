@@ -390,18 +390,29 @@ async fn one_trial(client: &Client, study: i64, i: usize) -> Trial {
 /// A small 2-D study run over HTTP: 12 trials (10 qualities, a collision, a failure), cheap
 /// fixed hyperparameters, a budget of 20.
 async fn run_study(client: &Client, name: &str) -> Study {
+    run_study_on(client, name, &["dx", "dy"]).await
+}
+
+/// [`run_study`] over parameters named `names` (the first over -40..40, the others -20..20;
+/// the quality depends on the first two).
+async fn run_study_on(client: &Client, name: &str, names: &[&str]) -> Study {
+    let parameters: Vec<Value> = names
+        .iter()
+        .enumerate()
+        .map(|(i, n)| {
+            let half = if i == 0 { 40.0 } else { 20.0 };
+            json!({"name": n, "low": -half, "high": half})
+        })
+        .collect();
     let study: Study = client
         .post(
             "/v1/studies",
             &json!({
                 "name": name,
-                "parameters": [
-                    {"name": "dx", "low": -40.0, "high": 40.0},
-                    {"name": "dy", "low": -20.0, "high": 20.0}
-                ],
+                "parameters": parameters,
                 "initial_design": 5,
                 "budget": 20,
-                "hyperparameters": {"mode": "fixed", "length_scales": [0.3, 0.3], "signal_variance": 0.5},
+                "hyperparameters": {"mode": "fixed", "length_scales": vec![0.3; names.len()], "signal_variance": 0.5},
                 "seed": 7,
                 "metadata": {"object": "test mug"}
             }),
@@ -502,6 +513,33 @@ async fn the_list_shows_each_study_with_its_counts_and_incumbents() {
         );
         screenshot(&browser, &shots_dir(), "error.png").await;
         finish(browser, Some(404)).await;
+    })
+    .await;
+}
+
+/// Parameter names are the client's: ones that mean something to JavaScript objects are
+/// coordinates like any other (the slice once held `__proto__` as the prototype, and its
+/// predictions were refused for a missing parameter).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn parameters_named_like_object_properties_are_drawn() {
+    with_browser(|driver| async move {
+        let Served { server, _dir } = serve(&[]).await;
+        // The slice draws dx and dy and holds the others: `__proto__` is held.
+        let names = ["dx", "dy", "__proto__", "constructor"];
+        let study = run_study_on(&server.client, "js-names", &names).await;
+        let browser = driver.session().await;
+        browser
+            .goto(&server.client.url(&format!("/studies/{}", study.id)))
+            .await
+            .unwrap();
+        wait_count(&browser, "#trials tbody tr", 12).await;
+        wait_slice_ready(&browser).await;
+        let colours = browser.execute(CANVAS_COLOURS, vec![]).await.unwrap();
+        assert!(
+            colours.as_u64().unwrap() > 50,
+            "{colours} colours on the slice"
+        );
+        finish(browser, None).await;
     })
     .await;
 }

@@ -186,6 +186,10 @@ async fn a_heartbeating_client_keeps_its_trial_and_a_late_tell_is_accepted(backe
         .await
         .unwrap();
     assert_eq!(told.state, TrialState::Completed);
+    // A heartbeat on a told trial says so, not to tell it.
+    let e = server.client.heartbeat(s.id, kept.id).await.unwrap_err();
+    let detail = e.problem().unwrap().detail.clone();
+    assert!(detail.contains("was told already"), "{detail}");
     let best = server.client.best(s.id).await.unwrap();
     assert_eq!(
         best.observations, 4,

@@ -55,8 +55,9 @@ pub enum AppError {
     /// A heartbeat for a trial that is no longer held.
     #[error(
         "trial {trial_id} is {} (since {since}): it is no longer held, a heartbeat cannot \
-         extend it; tell its outcome all the same (a late tell is accepted) or ask again",
-        state.as_str()
+         extend it; {}",
+        state.as_str(),
+        not_held_advice(*state)
     )]
     NotHeld {
         trial_id: Id,
@@ -68,6 +69,17 @@ pub enum AppError {
     /// The study holds as many trials as a study may.
     #[error("study {study_id} holds {held} trials; a study holds at most {max}")]
     StudyFull { study_id: Id, held: u64, max: u64 },
+}
+
+/// What a client whose heartbeat found its trial in `state` can still do.
+fn not_held_advice(state: TrialState) -> &'static str {
+    match state {
+        TrialState::Expired | TrialState::Pending => {
+            "tell its outcome all the same (a late tell is accepted) or ask again"
+        }
+        TrialState::Completed | TrialState::Failed => "its outcome was told already",
+        TrialState::Abandoned => "it was abandoned; ask again for another trial",
+    }
 }
 
 impl AppError {
@@ -110,9 +122,12 @@ fn engine_timeout_detail(
     } else {
         ""
     };
+    // Tenths of a second, or milliseconds below one (a limit of 1 ms is not "0.0 s").
+    let secs = allowed.as_secs_f64();
+    let precision = if secs < 1.0 { 3 } else { 1 };
     format!(
-        "the engine needed more than {:.1} s for study {study_id} and was stopped{by}; {}",
-        allowed.as_secs_f64(),
+        "the engine needed more than {secs:.precision$} s for study {study_id} and was \
+         stopped{by}; {}",
         kept_detail(kept)
     )
 }

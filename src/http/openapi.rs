@@ -80,9 +80,10 @@ impl Modify for ProblemResponses {
                         .scheme(HttpAuthScheme::Bearer)
                         .description(Some(
                             "An API token (`ubo token create`). Needed on every /v1 route once \
-                             a token exists, or when the server is not on a loopback address; \
-                             read scope for GETs and predict, write for ask, tell, heartbeat \
-                             and import, admin for creating and deleting studies and tokens.",
+                             a token has been made (revoked ones count), or when the server is \
+                             not on a loopback address; read scope for GETs and predict, write \
+                             for ask, tell, heartbeat and import, admin for creating and \
+                             deleting studies and tokens.",
                         ))
                         .build(),
                 ),
@@ -126,6 +127,10 @@ fn add_problems(operation: &mut Operation, has_path_params: bool, guarded: bool)
         ));
     }
     if operation.request_body.is_some() {
+        statuses.push((
+            "408",
+            "The request body did not arrive within --body-timeout (request-timeout)",
+        ));
         statuses.push(("413", "Request body too large"));
         statuses.push(("415", "Content-Type is not application/json"));
     }

@@ -34,7 +34,7 @@ fn constrain(doc: &mut Value, path: &[&str], constraint: Value) {
     }
 }
 
-/// Text of 1 to `max` bytes without control characters.
+/// Text of 1 to `max` characters without control characters.
 fn text(max: usize) -> Value {
     json!({"minLength": 1, "maxLength": max, "pattern": TEXT_PATTERN})
 }

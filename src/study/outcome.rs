@@ -117,7 +117,7 @@ pub enum OutcomeError {
         "a quality must be a finite number between -{MAX_QUALITY:e} and {MAX_QUALITY:e}, got {0}"
     )]
     Quality(f64),
-    #[error("a failure reason must be at most {max} bytes, got {got}", max = super::text::MAX_TEXT)]
+    #[error("a failure reason must be at most {max} characters, got {got}", max = super::text::MAX_TEXT)]
     Reason { got: usize },
     /// A NUL character: no text column of PostgreSQL can store one, so neither backend takes it.
     #[error("a failure reason must not contain a NUL character (U+0000)")]
@@ -142,8 +142,10 @@ impl Outcome {
             Outcome::Quality { value } if value.is_nan() || value.abs() > MAX_QUALITY => {
                 Err(OutcomeError::Quality(*value))
             }
-            Outcome::Failed { reason } if reason.len() > super::text::MAX_TEXT => {
-                Err(OutcomeError::Reason { got: reason.len() })
+            Outcome::Failed { reason } if super::text::length(reason) > super::text::MAX_TEXT => {
+                Err(OutcomeError::Reason {
+                    got: super::text::length(reason),
+                })
             }
             Outcome::Failed { reason } if reason.contains('\0') => Err(OutcomeError::ReasonNul),
             _ => Ok(self),

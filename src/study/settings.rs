@@ -373,11 +373,17 @@ pub struct SettingsRequest {
     pub seed: Option<u64>,
 }
 
+/// The bits of a drawn seed: every integer up to 2^53 is a double.
+const DRAWN_SEED_BITS: u32 = 53;
+
 impl EngineSettings {
     /// The settings of a `dims`-dimensional study: `request`'s values, [`EngineSettings::defaults`]
-    /// for the others, a fresh random seed when none is given; checked.
+    /// for the others, a fresh random seed when none is given (below 2^53, so that JavaScript,
+    /// jq and every JSON parser that reads numbers as doubles copies it back exactly); checked.
     pub fn resolve(dims: usize, request: SettingsRequest) -> Result<Self, SettingsError> {
-        let seed = request.seed.unwrap_or_else(rand::random);
+        let seed = request
+            .seed
+            .unwrap_or_else(|| rand::random::<u64>() >> (64 - DRAWN_SEED_BITS));
         let defaults = Self::defaults(dims, request.strategy.unwrap_or_default(), seed);
         let penalty = request.collision_penalty.unwrap_or_default();
         let hyperparameters = match request.hyperparameters {
@@ -429,5 +435,21 @@ impl EngineSettings {
         };
         validate(dims, &settings)?;
         Ok(settings)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A drawn seed survives a trip through a double (JavaScript's and jq's numbers).
+    #[test]
+    fn a_drawn_seed_is_exact_as_a_double() {
+        for _ in 0..1000 {
+            let seed = EngineSettings::resolve(2, SettingsRequest::default())
+                .unwrap()
+                .seed;
+            assert!(seed < 1 << 53 && seed as f64 as u64 == seed, "{seed}");
+        }
     }
 }

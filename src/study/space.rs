@@ -56,7 +56,7 @@ pub struct Space {
 /// millions of distinct values of the parameter (a 64-bit float resolves about 2.2e-16 of it).
 pub const MIN_RELATIVE_WIDTH: f64 = 1e-9;
 
-/// The longest parameter name, in bytes.
+/// The longest parameter name, in characters (see [`super::text::length`]).
 pub const MAX_NAME: usize = 128;
 
 impl SpaceError {

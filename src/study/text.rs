@@ -18,19 +18,24 @@ impl Violation {
     }
 }
 
-/// The longest study name, client id or failure reason, in bytes.
+/// The longest study name, client id or failure reason, in characters (Unicode scalar
+/// values, as JSON Schema's `maxLength` counts them; at most four bytes each).
 pub const MAX_TEXT: usize = 1000;
 
-/// Checks a piece of text named `what`: 1 to `max` bytes, not blank, no control characters.
+/// The length of `text` as the bounds count it: characters, not bytes.
+pub fn length(text: &str) -> usize {
+    text.chars().count()
+}
+
+/// Checks a piece of text named `what`: 1 to `max` characters, not blank, no control
+/// characters.
 pub fn check(what: &str, text: &str, max: usize) -> Result<(), String> {
     if text.trim().is_empty() {
         return Err(format!("{what} must not be empty or blank"));
     }
-    if text.len() > max {
-        return Err(format!(
-            "{what} must be at most {max} bytes, got {}",
-            text.len()
-        ));
+    let n = length(text);
+    if n > max {
+        return Err(format!("{what} must be at most {max} characters, got {n}"));
     }
     if let Some(c) = text.chars().find(|c| c.is_control()) {
         return Err(format!(
@@ -55,6 +60,13 @@ mod tests {
         assert!(check("name", "mug grasp", 100).is_ok());
         assert!(check("name", "  ", 100).is_err());
         assert!(check("name", &"x".repeat(101), 100).is_err());
+        // Characters, as the OpenAPI document's maxLength counts them, not bytes.
+        assert!(check("name", &"é".repeat(100), 100).is_ok());
+        assert!(
+            check("name", &"é".repeat(101), 100)
+                .unwrap_err()
+                .contains("got 101")
+        );
         assert!(check("name", "a\0b", 100).unwrap_err().contains("U+0000"));
         assert_eq!(pointer_segment("a/b~c"), "a~1b~0c");
     }

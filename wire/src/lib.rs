@@ -319,8 +319,9 @@ pub struct Trial {
     /// RFC 3339, UTC.
     pub created_at: String,
     pub finished_at: Option<String>,
-    /// Until when the trial is held (RFC 3339, UTC, the server's clock); pending trials only.
-    /// A heartbeat extends it by the study's `lease_seconds`.
+    /// Until when the trial is held (RFC 3339, UTC, the server's clock): for a pending trial,
+    /// when its lease runs out (a heartbeat extends it by the study's `lease_seconds`); for an
+    /// expired one, when it ran out; null once told.
     pub lease_expires_at: Option<String>,
 }
 
@@ -473,7 +474,7 @@ pub enum TokenScope {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TokenCreate {
-    /// Who or what it is for (1 to 1000 bytes).
+    /// Who or what it is for (1 to 1000 characters).
     pub name: String,
     pub scope: TokenScope,
 }

@@ -90,13 +90,17 @@ export function createSlice(studyId, onError) {
     selQ.parentElement.hidden = !twoD;
   }
 
-  /** The point every parameter off the slice is held at, in the user's units. */
+  /**
+   * The point every parameter off the slice is held at, in the user's units. Built from entries
+   * (own properties, as JSON.parse makes them), so that a parameter named `__proto__` is a
+   * coordinate, not the object's prototype.
+   */
   function anchor() {
     const { study, best } = data;
     const inc = (best && (best.unscented || best.observed)) || null;
-    const point = {};
-    for (const p of study.parameters) point[p.name] = inc ? inc.parameters[p.name] : (p.low + p.high) / 2;
-    return point;
+    return Object.fromEntries(
+      study.parameters.map((p) => [p.name, inc ? inc.parameters[p.name] : (p.low + p.high) / 2]),
+    );
   }
 
   async function load() {

@@ -16,8 +16,13 @@ use super::super::extract::{Json, Path};
 #[utoipa::path(
     get, path = "/v1/studies/{study_id}/best", operation_id = "best", tag = "model",
     params(("study_id" = i64, Path, description = "Study id")),
-    responses((status = 200, description = "The incumbents; null while nothing is observed",
-               body = Best))
+    responses(
+        (status = 200, description = "The incumbents; null while nothing is observed",
+         body = Best),
+        (status = 409, description = "The study was stored with settings beyond this server's \
+         bounds (settings-out-of-bounds)",
+         body = crate::wire::Problem, content_type = "application/problem+json"),
+    )
 )]
 pub async fn best(
     State(state): State<AppState>,
@@ -35,7 +40,8 @@ pub async fn best(
     request_body = PredictRequest,
     responses(
         (status = 200, description = "One prediction per point", body = PredictResponse),
-        (status = 409, description = "Nothing is observed yet",
+        (status = 409, description = "Nothing is observed yet (no-observations), or the study \
+         was stored with settings beyond this server's bounds (settings-out-of-bounds)",
          body = crate::wire::Problem, content_type = "application/problem+json"),
     )
 )]

@@ -29,7 +29,9 @@ use super::super::{AppState, convert, paging};
     request_body = AskRequest,
     responses(
         (status = 200, description = "The trials to evaluate, all pending", body = AskResponse),
-        (status = 409, description = "The budget does not allow that many trials",
+        (status = 409, description = "The budget does not allow that many trials \
+         (budget-exhausted), the study holds the most trials a study may, 1000 (study-full), or \
+         it was stored with settings beyond this server's bounds (settings-out-of-bounds)",
          body = wire::Problem, content_type = "application/problem+json"),
     )
 )]
@@ -120,7 +122,11 @@ pub async fn heartbeat(
     post, path = "/v1/studies/{study_id}/trials", operation_id = "import_trial", tag = "trials",
     params(("study_id" = i64, Path, description = "Study id")),
     request_body = ImportRequest,
-    responses((status = 201, description = "The imported trial", body = Trial))
+    responses(
+        (status = 201, description = "The imported trial", body = Trial),
+        (status = 409, description = "The study holds the most trials a study may, 1000 \
+         (study-full)", body = wire::Problem, content_type = "application/problem+json"),
+    )
 )]
 pub async fn import(
     State(state): State<AppState>,
