@@ -11,6 +11,8 @@ use std::time::{Duration, Instant};
 
 use common::{Backend, Binary};
 use serde_json::{Value, json};
+use ubo::study::space::MAX_NAME;
+use ubo::study::text::{MAX_CLIENT_ID, MAX_TEXT};
 use ubo::wire::{Problem, Study};
 use ubo_client::Client;
 
@@ -209,6 +211,23 @@ async fn unbounded_settings_names_and_bodies_are_refused_and_change_nothing(back
         Some("/client_id"),
     )
     .await;
+    // Text bounds count characters; one past the client id's bound is refused.
+    // Four-byte characters (CJK Extension B) in an order no compression shortens.
+    let widest = |n: usize| -> String {
+        (0..n)
+            .map(|i| char::from_u32(0x2_0000 + (i as u32 * 7919) % 40_000).unwrap())
+            .collect()
+    };
+    let too_long = json!({"client_id": widest(MAX_CLIENT_ID + 1)}).to_string();
+    refused(
+        &server,
+        &ask,
+        &too_long,
+        422,
+        "invalid-request",
+        Some("/client_id"),
+    )
+    .await;
     let (status, problem) = send(&server, "GET", "/v1/studies?limit=0", None, &[]).await;
     assert_eq!(
         (status, problem.unwrap().kind.as_str()),
@@ -227,6 +246,14 @@ async fn unbounded_settings_names_and_bodies_are_refused_and_change_nothing(back
     }));
     let (status, _) = send(&server, "POST", s, Some(&edge), &[]).await;
     assert_eq!(status, 201);
+    // At the bound in four-byte characters, the most bytes a bounded text takes, every backend
+    // stores it (a 1000-character client id once overflowed PostgreSQL's index entry: a 500).
+    let widest_name = json!({"name": widest(MAX_TEXT), "parameters": [{"name": widest(MAX_NAME), "low": 0, "high": 1}]});
+    let (status, problem) = send(&server, "POST", s, Some(&widest_name.to_string()), &[]).await;
+    assert_eq!(status, 201, "{problem:?}");
+    let at_bound = json!({"client_id": widest(MAX_CLIENT_ID)}).to_string();
+    let (status, problem) = send(&server, "POST", &ask, Some(&at_bound), &[]).await;
+    assert_eq!(status, 200, "{problem:?}");
     alive(&server).await;
 }
 

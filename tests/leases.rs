@@ -188,6 +188,7 @@ async fn a_heartbeating_client_keeps_its_trial_and_a_late_tell_is_accepted(backe
     assert_eq!(told.state, TrialState::Completed);
     // A heartbeat on a told trial says so, not to tell it.
     let e = server.client.heartbeat(s.id, kept.id).await.unwrap_err();
+    assert_eq!((e.status(), e.kind()), (Some(409), Some("trial-finished")));
     let detail = e.problem().unwrap().detail.clone();
     assert!(detail.contains("was told already"), "{detail}");
     let best = server.client.best(s.id).await.unwrap();

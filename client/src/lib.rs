@@ -21,7 +21,7 @@
 //!
 //! Every failed call is an [`Error`]; a server's RFC 9457 problem body is decoded into
 //! [`Error::Problem`]. Calls that are safe to repeat are repeated when they get no answer or a
-//! 503 or another transient failure, tells longest (see [`RetryPolicy`]).
+//! 503 or another transient failure, tells of a measurement longest (see [`RetryPolicy`]).
 
 mod retry;
 

@@ -8,9 +8,10 @@ use std::time::Duration;
 /// answer, connect timeout) or one of [`RETRIED_STATUSES`] (503 `engine-timeout`,
 /// `answer-timeout`, `shutting-down`; 500 `storage-error`; a proxy's 502 or 504 while a
 /// server restarts); a read timeout is not repeated, since the server may still be working on
-/// the call. A tell, which carries an evaluation a failure would lose, is repeated at least
-/// [`PATIENT_RETRIES`] times (unless `retries` is 0), read timeouts included: the same outcome
-/// told again leaves the trial as it is.
+/// the call. A tell of a measurement (a quality, a collision, a failure), which a failure would
+/// lose, is repeated at least [`PATIENT_RETRIES`] times (unless `retries` is 0), read timeouts
+/// included: the same outcome told again leaves the trial as it is. An abandon is repeated as
+/// other safe calls are (if it fails, the lease runs out all the same).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct RetryPolicy {
     /// Tries after the first; 0 sends every call once.
@@ -38,7 +39,7 @@ pub const MAX_RETRY_AFTER: Duration = Duration::from_secs(60);
 /// The answers after which a safe call is repeated.
 pub const RETRIED_STATUSES: [u16; 6] = [408, 429, 500, 502, 503, 504];
 
-/// The fewest repeats of a tell (about half a minute with the default backoff).
+/// The fewest repeats of a measurement's tell (about half a minute with the default backoff).
 pub const PATIENT_RETRIES: u32 = 8;
 
 impl RetryPolicy {

@@ -39,7 +39,8 @@ impl Client {
     }
 
     /// Runs `work` (a simulated grasp, or a real robot's) while another thread heartbeats the
-    /// trial every `every`, so that the trial keeps its lease however long the work takes.
+    /// trial every `every`, so that the trial keeps its lease however long the work takes; the
+    /// heartbeats stop once the server says there is no lease to extend (404, 409).
     pub fn heartbeating<T>(
         &self,
         study: i64,
@@ -62,8 +63,11 @@ impl Client {
                     if runtime.is_none() {
                         runtime = self::runtime().ok();
                     }
-                    if let Some(rt) = &runtime {
-                        let _ = rt.block_on(self.api.heartbeat(study, trial));
+                    if let Some(rt) = &runtime
+                        && let Err(e) = rt.block_on(self.api.heartbeat(study, trial))
+                        && matches!(e.status(), Some(404 | 409))
+                    {
+                        return;
                     }
                 }
             });

@@ -110,3 +110,20 @@ fn a_configuration_or_object_named_twice_is_run_once() {
         ]
     );
 }
+
+/// A directory with runs but no record of how they were made (written before the record
+/// existed) is refused before anything runs: nothing says which options its runs had.
+#[test]
+fn runs_without_their_settings_are_refused() {
+    let out = tempfile::tempdir().unwrap();
+    std::fs::create_dir_all(out.path().join("runs")).unwrap();
+    std::fs::write(out.path().join("runs/3d-ubo-cp-mug-run1.csv"), "old").unwrap();
+    let mut args = experiment::Args::new(out.path());
+    args.runs = Some(1);
+    args.configurations = Some(vec!["3d-ubo-cp".into()]);
+    args.objects = Some(vec![ObjectKind::Mug]);
+    args.quiet = true;
+    let refused = experiment::run(&args).unwrap_err().to_string();
+    assert!(refused.contains("no experiment.json"), "{refused}");
+    assert!(!out.path().join("experiment.json").exists());
+}

@@ -52,7 +52,8 @@ pub enum AppError {
          can be read and told, but it cannot run the engine: create a new study and import them"
     )]
     SettingsOutOfBounds { study_id: Id, reason: String },
-    /// A heartbeat for a trial that is no longer held.
+    /// A heartbeat for a trial that is no longer held: expired (`lease-expired`), or told or
+    /// abandoned (`trial-finished`).
     #[error(
         "trial {trial_id} is {} (since {since}): it is no longer held, a heartbeat cannot \
          extend it; {}",

@@ -321,7 +321,7 @@ impl StudyService {
             ));
         }
         if let Some(client) = &client_id {
-            text::check("client_id", client, MAX_TEXT)
+            text::check("client_id", client, text::MAX_CLIENT_ID)
                 .map_err(|detail| AppError::invalid("/client_id", detail))?;
         }
         // A study that does not exist gets no engine slot (each would push a live engine out).

@@ -185,18 +185,19 @@ impl BenchData {
         let location = Location::parse(db);
         if let Location::Sqlite(path) = &location {
             // Opening a SQLite path creates the file: a mistyped path would time nothing.
-            anyhow::ensure!(path.is_file(), "--db {db}: no such database file");
+            anyhow::ensure!(path.is_file(), "--db {location}: no such database file");
         }
         let db_handle = Db::open(&location, Durability::Process).await?;
         let study = db_handle
             .study(id)
             .await?
-            .ok_or_else(|| anyhow::anyhow!("--study {id}: no such study in {db}"))?;
+            .ok_or_else(|| anyhow::anyhow!("--study {id}: no such study in {location}"))?;
         let mut log = ObservationLog::default();
         log.refresh(&db_handle, &study).await?;
         db_handle.close().await;
         Ok(Self {
-            label: format!("study {id} of {db}"),
+            // The location as it is logged: a PostgreSQL URL without its password.
+            label: format!("study {id} of {location}"),
             dims: study.space.dims(),
             observations: log.data(&study.settings).observations,
             settings: study.settings,

@@ -8,7 +8,7 @@ use axum::response::{IntoResponse, Response};
 
 use crate::app::AppError;
 use crate::storage::StorageError;
-use crate::study::Id;
+use crate::study::{Id, TrialState};
 use crate::wire::{FieldError, PROBLEM_CONTENT_TYPE, Problem};
 
 /// Why a request failed. Each variant is one problem type (`/problems/<slug>`).
@@ -54,8 +54,12 @@ pub enum ApiError {
     SettingsOutOfBounds(String),
     #[error("{0}")]
     StudyFull(String),
+    /// A heartbeat on an expired trial.
     #[error("{0}")]
     NotHeld(String),
+    /// A heartbeat on a trial that was told (or abandoned).
+    #[error("{0}")]
+    TrialFinished(String),
     #[error("{0}")]
     Unauthorized(String),
     #[error("{0}")]
@@ -103,7 +107,8 @@ impl ApiError {
             | ApiError::NoObservations(_)
             | ApiError::SettingsOutOfBounds(_)
             | ApiError::StudyFull(_)
-            | ApiError::NotHeld(_) => StatusCode::CONFLICT,
+            | ApiError::NotHeld(_)
+            | ApiError::TrialFinished(_) => StatusCode::CONFLICT,
             ApiError::HostNotAllowed(_)
             | ApiError::OriginNotAllowed(_)
             | ApiError::Forbidden(_) => StatusCode::FORBIDDEN,
@@ -142,6 +147,7 @@ impl ApiError {
             }
             ApiError::StudyFull(_) => ("study-full", "Study full"),
             ApiError::NotHeld(_) => ("lease-expired", "Trial no longer held"),
+            ApiError::TrialFinished(_) => ("trial-finished", "Trial already finished"),
             ApiError::Unauthorized(_) => ("unauthorized", "API token needed"),
             ApiError::Forbidden(_) => ("insufficient-scope", "Token scope too small"),
             ApiError::TokenNotFound(_) => ("token-not-found", "Token not found"),
@@ -239,7 +245,11 @@ impl From<AppError> for ApiError {
             AppError::ShuttingDown => ApiError::ShuttingDown(detail),
             AppError::SettingsOutOfBounds { .. } => ApiError::SettingsOutOfBounds(detail),
             AppError::StudyFull { .. } => ApiError::StudyFull(detail),
-            AppError::NotHeld { .. } => ApiError::NotHeld(detail),
+            AppError::NotHeld {
+                state: TrialState::Expired | TrialState::Pending,
+                ..
+            } => ApiError::NotHeld(detail),
+            AppError::NotHeld { .. } => ApiError::TrialFinished(detail),
             AppError::TokenNotFound(id) => ApiError::TokenNotFound(id),
         }
     }

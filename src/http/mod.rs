@@ -140,8 +140,9 @@ pub fn router(state: AppState) -> Router {
         .with_state(state)
 }
 
-/// Where the server keeps its data and what bounds it.
-#[derive(Debug, Clone)]
+/// Where the server keeps its data and what bounds it. (Not `Debug`: it holds the bootstrap
+/// token's secret.)
+#[derive(Clone)]
 pub struct ServerConfig {
     /// The database: a SQLite file (created if missing) or a PostgreSQL URL.
     pub db: Location,
@@ -213,13 +214,16 @@ pub async fn serve(
             .await?
         {
             tracing::info!("bootstrap token stored");
+        } else if let Some(at) = db.token_by_hash(&hash).await?.and_then(|t| t.revoked_at) {
+            // Revoked for a reason (a leak, say): giving it again at start does not revive it.
+            tracing::warn!(revoked_at = %at, "the bootstrap token was revoked; it stays revoked");
         }
     }
     if !config.open_without_tokens && !db.active_tokens_exist().await? {
         db.close().await;
         anyhow::bail!(
-            "refusing to serve on {} without API tokens: anyone who can reach it could read, \
-             tell and delete every study. Make a token first (`ubo token create --scope admin \
+            "refusing to serve on {} without API tokens (revoked ones do not count): anyone who \
+             can reach it could read, tell and delete every study. Make a token first (`ubo token create --scope admin \
              --db {}`), or give --bootstrap-token, or pass --dangerously-allow-anyone",
             listener.local_addr()?,
             config.db

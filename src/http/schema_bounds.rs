@@ -10,7 +10,7 @@ use crate::study::lease::MAX_LEASE_SECONDS;
 use crate::study::outcome::MAX_QUALITY;
 use crate::study::settings::bounds;
 use crate::study::space::{MAX_NAME, Space};
-use crate::study::text::MAX_TEXT;
+use crate::study::text::{MAX_CLIENT_ID, MAX_TEXT};
 
 use super::paging::MAX_LIMIT;
 
@@ -200,7 +200,7 @@ pub fn apply(doc: &mut Value) {
     c(
         doc,
         &["AskRequest", "properties", "client_id"],
-        text(MAX_TEXT),
+        text(MAX_CLIENT_ID),
     );
     c(
         doc,

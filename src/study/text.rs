@@ -22,6 +22,10 @@ impl Violation {
 /// values, as JSON Schema's `maxLength` counts them; at most four bytes each).
 pub const MAX_TEXT: usize = 1000;
 
+/// The longest client id, in characters: it is indexed, and a PostgreSQL index entry holds at
+/// most 2704 bytes (500 characters take at most 2000).
+pub const MAX_CLIENT_ID: usize = 500;
+
 /// The length of `text` as the bounds count it: characters, not bytes.
 pub fn length(text: &str) -> usize {
     text.chars().count()

@@ -100,3 +100,26 @@ def test_a_lease_that_ran_out_stops_the_heartbeats_and_a_late_tell_counts(short:
         assert isinstance(lease.last_error, ubo.ConflictError)
         trial.tell(0.4)
     assert trial.refresh().state == "completed"
+
+
+def test_heartbeats_stop_when_the_trial_is_gone_or_told_elsewhere(client: ubo.Client, short: ubo.Study) -> None:
+    # Told by another process: 409 trial-finished, not an expiry.
+    trial = short.ask_one()
+    short.trial(trial.id).tell(0.3)
+    lease = trial.leased(interval=0.05)
+    with lease:
+        time.sleep(0.3)
+        assert lease.heartbeats == 0 and not lease.expired
+        assert isinstance(lease.last_error, ubo.ConflictError) and lease.last_error.kind == "trial-finished"
+        assert trial.refresh().state == "completed"  # so the block's end abandons nothing
+    # The study deleted under it: 404, and the heartbeats stop rather than retry for ever.
+    gone = client.create_study("gone", {"x": (0.0, 1.0)}, lease_seconds=1, **dict(FAST, hyperparameters={"mode": "map"}))
+    trial = gone.ask_one()
+    gone.delete()
+    lease = trial.leased(interval=0.05)
+    with pytest.raises(ubo.NotFoundError):
+        with lease:
+            time.sleep(0.3)
+            assert lease.heartbeats == 0 and not lease.expired
+            assert isinstance(lease.last_error, ubo.NotFoundError)
+            assert not lease._thread.is_alive()  # type: ignore[attr-defined]

@@ -242,8 +242,8 @@ def test_outcome_checks_values_before_sending() -> None:
         ubo.Outcome.quality("0.5")  # type: ignore[arg-type]
     with pytest.raises(ValueError):
         ubo.Collision(-1)
-    assert ubo.Outcome.failed("é" * 600).reason is not None
-    assert len((ubo.Outcome.failed("é" * 600).reason or "").encode()) <= 1000
+    assert ubo.Outcome.failed("é" * 1000).reason == "é" * 1000  # characters, not bytes
+    assert len(ubo.Outcome.failed("é" * 1001).reason or "") == 1000
     body: Dict[str, Any] = ubo.Outcome.collision(0).to_json()
     assert body == {"kind": "collision", "contacts": 0}
 

@@ -223,7 +223,7 @@ def test_heartbeat_extends_the_lease(study: ubo.Study) -> None:
     trial.tell(0.1)
     with pytest.raises(ubo.ConflictError) as caught:
         trial.heartbeat()
-    assert caught.value.kind == "lease-expired"
+    assert caught.value.kind == "trial-finished"  # told: not an expiry
 
 
 def test_refresh(client: ubo.Client, study: ubo.Study) -> None:

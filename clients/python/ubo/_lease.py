@@ -27,7 +27,7 @@ from datetime import datetime, timezone
 from types import TracebackType
 from typing import TYPE_CHECKING, Optional, Type
 
-from .errors import Collision, ConflictError, UboError
+from .errors import Collision, ConflictError, NotFoundError, UboError
 
 if TYPE_CHECKING:
     from .study import Trial
@@ -87,7 +87,9 @@ class Lease:
             try:
                 self.trial._extend_lease()
                 self.heartbeats += 1
-            except ConflictError as e:
+            except (ConflictError, NotFoundError) as e:
+                # 409: expired, or told by someone else (`trial-finished`); 404: the trial or
+                # its study is gone. Either way there is no lease left to extend.
                 if self.trial.state != "pending":
                     return  # told while the heartbeat was under way
                 self.last_error = e

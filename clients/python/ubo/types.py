@@ -119,8 +119,7 @@ class Outcome:
     @classmethod
     def failed(cls, reason: str) -> "Outcome":
         """The parameters made the trial impossible to evaluate; left out of the model. The
-        server takes reasons of up to 1000 characters; longer ones are cut here (to 1000
-        bytes, which is never more)."""
+        server takes reasons of up to 1000 characters; longer ones are cut here."""
         return cls("failed", reason=_cut(str(reason), 1000))
 
     @classmethod
@@ -159,11 +158,12 @@ def contact_count(contacts: Any) -> int:
     return int(contacts)
 
 
-def _cut(text: str, max_bytes: int) -> str:
-    data = text.encode("utf-8")
-    if len(data) <= max_bytes:
+def _cut(text: str, max_chars: int) -> str:
+    """``text`` cut to at most ``max_chars`` characters (the server counts characters), the cut
+    marked with "..."."""
+    if len(text) <= max_chars:
         return text
-    return data[: max_bytes - 3].decode("utf-8", errors="ignore") + "..."
+    return text[: max_chars - 3] + "..."
 
 
 @dataclass(frozen=True)

@@ -113,7 +113,9 @@ impl std::str::FromStr for Shard {
 /// The options of `grasp-sim experiment`.
 #[derive(clap::Args, Clone, Debug)]
 pub struct Args {
-    /// Output directory: runs/*.csv, table.md, fig*.png, best-*.png, summary.json.
+    /// Output directory: runs/*.csv, table.md, fig*.png, best-*.png, summary.json, and
+    /// experiment.json, the options its runs were made with (a later run with other options
+    /// is refused there).
     #[arg(long)]
     pub out: PathBuf,
     /// Base URL of a ubo server; without it, one is started in-process on a loopback port
@@ -302,33 +304,50 @@ fn run_settings(args: &Args) -> serde_json::Value {
 }
 
 /// Records `settings` in `OUT/experiment.json`, or checks them against those recorded there.
-/// (A directory written before the file existed takes the settings of the first run that
-/// finds it.)
+/// Shards starting together race safely: the file is made whole and linked into place only if
+/// none is there yet, and whoever loses compares. A directory that holds runs but no such file
+/// (written before the file existed) is refused: nothing says how its runs were made.
 fn record_settings(out: &Path, settings: &serde_json::Value) -> Result<()> {
     let path = out.join("experiment.json");
-    match std::fs::read_to_string(&path) {
-        Ok(text) => {
-            let recorded: serde_json::Value = serde_json::from_str(&text).with_context(|| {
-                format!("{} is not the settings file it should be", path.display())
-            })?;
-            if &recorded != settings {
-                bail!(
-                    "{} holds runs made with other settings (use another --out, or the options \
-                     of those runs):\n  there: {recorded}\n  now:   {settings}",
-                    out.display()
-                );
-            }
-            Ok(())
+    let text = serde_json::to_string_pretty(settings)? + "\n";
+    if !path.exists() {
+        let runs = std::fs::read_dir(runs_dir(out))
+            .map(|d| {
+                d.flatten()
+                    .any(|e| e.path().extension().is_some_and(|x| x == "csv"))
+            })
+            .unwrap_or(false);
+        if runs {
+            bail!(
+                "{} holds runs but no experiment.json saying how they were made; if they were \
+                 made with these options, write this to {}:\n{text}or use another --out",
+                out.display(),
+                path.display()
+            );
         }
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            // Written whole, then renamed: shards starting together write the same bytes.
-            let partial = out.join(format!("experiment.json.{}", std::process::id()));
-            std::fs::write(&partial, serde_json::to_string_pretty(settings)? + "\n")
-                .with_context(|| format!("writing {}", partial.display()))?;
-            std::fs::rename(&partial, &path).with_context(|| format!("writing {}", path.display()))
+        let partial = out.join(format!("experiment.json.{}", std::process::id()));
+        std::fs::write(&partial, &text)
+            .with_context(|| format!("writing {}", partial.display()))?;
+        let linked = std::fs::hard_link(&partial, &path);
+        let _ = std::fs::remove_file(&partial);
+        match linked {
+            Ok(()) => return Ok(()),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+            Err(e) => return Err(e).with_context(|| format!("writing {}", path.display())),
         }
-        Err(e) => Err(e).with_context(|| format!("reading {}", path.display())),
     }
+    let recorded: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?,
+    )
+    .with_context(|| format!("{} is not the settings file it should be", path.display()))?;
+    if &recorded != settings {
+        bail!(
+            "{} holds runs made with other settings (use another --out, or the options of those \
+             runs):\n  there: {recorded}\n  now:   {settings}",
+            out.display()
+        );
+    }
+    Ok(())
 }
 
 /// Whether `path` holds a run of `trials` rows (written whole, see [`optimize::write_csv`]).
@@ -352,14 +371,15 @@ pub fn run(args: &Args) -> Result<Outcome> {
     let start = std::time::Instant::now();
     let dir = runs_dir(&args.out);
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    record_settings(&args.out, &run_settings(args))?;
     let trials = args.init() + args.iterations();
-    let (todo, done): (Vec<RunSpec>, Vec<RunSpec>) = shard(plan(args)?, args.shard)
-        .into_iter()
-        .partition(|r| !complete(&r.csv(&dir), trials));
-    if todo.is_empty() && done.is_empty() {
+    let runs = shard(plan(args)?, args.shard);
+    if runs.is_empty() {
         bail!("no runs selected");
     }
+    record_settings(&args.out, &run_settings(args))?;
+    let (todo, done): (Vec<RunSpec>, Vec<RunSpec>) = runs
+        .into_iter()
+        .partition(|r| !complete(&r.csv(&dir), trials));
 
     // One database per shard: shards may run at the same time on one machine.
     let db = match args.shard.count {

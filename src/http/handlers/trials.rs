@@ -104,7 +104,8 @@ pub async fn tell(
            ("trial_id" = i64, Path, description = "Trial id")),
     responses(
         (status = 200, description = "The trial with its new lease", body = Trial),
-        (status = 409, description = "The trial is no longer pending (told or expired)",
+        (status = 409, description = "The trial is no longer pending: expired \
+         (lease-expired; a late tell is still accepted), or told or abandoned (trial-finished)",
          body = wire::Problem, content_type = "application/problem+json"),
     )
 )]
