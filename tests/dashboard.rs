@@ -277,6 +277,17 @@ async fn wait_for(
     }
 }
 
+/// Opens a study page of [`run_study`]'s 12 trials and waits until its table and its model
+/// slice are drawn.
+async fn open_study_page(browser: &Browser, server: &Binary, study: i64) {
+    browser
+        .goto(&server.client.url(&format!("/studies/{study}")))
+        .await
+        .unwrap();
+    wait_count(browser, "#trials tbody tr", 12).await;
+    wait_slice_ready(browser).await;
+}
+
 /// Waits until the model slice has drawn its grid.
 async fn wait_slice_ready(browser: &Browser) {
     wait_for(
@@ -528,12 +539,7 @@ async fn parameters_named_like_object_properties_are_drawn() {
         let names = ["dx", "dy", "__proto__", "constructor"];
         let study = run_study_on(&server.client, "js-names", &names).await;
         let browser = driver.session().await;
-        browser
-            .goto(&server.client.url(&format!("/studies/{}", study.id)))
-            .await
-            .unwrap();
-        wait_count(&browser, "#trials tbody tr", 12).await;
-        wait_slice_ready(&browser).await;
+        open_study_page(&browser, &server, study.id).await;
         let colours = browser.execute(CANVAS_COLOURS, vec![]).await.unwrap();
         assert!(
             colours.as_u64().unwrap() > 50,
@@ -689,12 +695,7 @@ async fn the_study_page_follows_new_trials_without_a_reload() {
         let Served { server, _dir } = serve(&[]).await;
         let study = run_study(&server.client, "live-2d").await;
         let browser = driver.session().await;
-        browser
-            .goto(&server.client.url(&format!("/studies/{}", study.id)))
-            .await
-            .unwrap();
-        wait_count(&browser, "#trials tbody tr", 12).await;
-        wait_slice_ready(&browser).await;
+        open_study_page(&browser, &server, study.id).await;
         // A mark that a reload would wipe.
         browser
             .execute("window.stillTheSamePage = true; return true;", vec![])
@@ -787,12 +788,7 @@ async fn a_server_with_tokens_gets_a_token_prompt_then_works_with_a_read_token()
         );
         assert_eq!(text(&browser, "#token-toggle").await, "API token: set");
         // The token stays with the tab: the study page (predict included) works with it.
-        browser
-            .goto(&server.client.url(&format!("/studies/{}", study.id)))
-            .await
-            .unwrap();
-        wait_count(&browser, "#trials tbody tr", 12).await;
-        wait_slice_ready(&browser).await;
+        open_study_page(&browser, &server, study.id).await;
         screenshot(&browser, &shots_dir(), "token-study.png").await;
 
         // The only errors are the refused calls before the token (Chromium logs them).

@@ -111,20 +111,22 @@ impl Db {
     /// Whether any token was ever made (revoked ones count: revoking every token must not
     /// open a server that was open only before its first token).
     pub async fn tokens_were_made(&self) -> Result<bool> {
-        let n: i64 = with_backend!(self, |pools, d| {
-            sqlx::query_scalar("SELECT COUNT(*) FROM (SELECT 1 FROM tokens LIMIT 1) AS any_token")
-                .fetch_one(&pools.read)
-                .await?
-        });
-        Ok(n > 0)
+        self.any_token("SELECT COUNT(*) FROM (SELECT 1 FROM tokens LIMIT 1) AS any_token")
+            .await
     }
 
     /// Whether any token is not revoked.
     pub async fn active_tokens_exist(&self) -> Result<bool> {
+        self.any_token(
+            "SELECT COUNT(*) FROM (SELECT 1 FROM tokens WHERE revoked_at IS NULL LIMIT 1) AS any_token",
+        )
+        .await
+    }
+
+    /// Whether `count`, a query counting at most one token, counts one.
+    async fn any_token(&self, count: &'static str) -> Result<bool> {
         let n: i64 = with_backend!(self, |pools, d| {
-            sqlx::query_scalar("SELECT COUNT(*) FROM tokens WHERE revoked_at IS NULL LIMIT 1")
-                .fetch_one(&pools.read)
-                .await?
+            sqlx::query_scalar(count).fetch_one(&pools.read).await?
         });
         Ok(n > 0)
     }
