@@ -101,6 +101,12 @@ impl Error {
             .map(|p| p.kind.rsplit('/').next().unwrap_or(&p.kind))
     }
 
+    /// Whether a heartbeat's failure says the trial has no lease left to extend (404: no such
+    /// trial or study; 409: told, abandoned or expired): heartbeating it again cannot help.
+    pub fn lease_gone(&self) -> bool {
+        matches!(self.status(), Some(404 | 409))
+    }
+
     /// The HTTP status, when the server answered.
     pub fn status(&self) -> Option<u16> {
         match self {
@@ -360,7 +366,7 @@ impl Client {
             loop {
                 tick.tick().await;
                 if let Err(e) = client.heartbeat(study, trial).await
-                    && matches!(e.status(), Some(404 | 409))
+                    && e.lease_gone()
                 {
                     return;
                 }

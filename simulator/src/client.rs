@@ -65,7 +65,7 @@ impl Client {
                     }
                     if let Some(rt) = &runtime
                         && let Err(e) = rt.block_on(self.api.heartbeat(study, trial))
-                        && matches!(e.status(), Some(404 | 409))
+                        && e.lease_gone()
                     {
                         return;
                     }

@@ -223,8 +223,9 @@ pub async fn serve(
         db.close().await;
         anyhow::bail!(
             "refusing to serve on {} without API tokens (revoked ones do not count): anyone who \
-             can reach it could read, tell and delete every study. Make a token first (`ubo token create --scope admin \
-             --db {}`), or give --bootstrap-token, or pass --dangerously-allow-anyone",
+             can reach it could read, tell and delete every study. Make a token first \
+             (`ubo token create --scope admin --db {}`), or give --bootstrap-token, or pass \
+             --dangerously-allow-anyone",
             listener.local_addr()?,
             config.db
         );

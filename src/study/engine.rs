@@ -15,8 +15,7 @@ use super::settings::{
 };
 use crate::math::acquisition::SigmaPoints;
 use crate::math::design::latin_hypercube;
-use crate::math::gp::GaussianProcess;
-use crate::math::gp::LANES;
+use crate::math::gp::{GaussianProcess, LANES};
 use crate::math::hyperparameters::{
     Chain, Interrupted, MapSearch, Posterior, Prior, SliceSettings, advance_chains, kernel_of,
     maximum_a_posteriori,

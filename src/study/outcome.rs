@@ -142,12 +142,11 @@ impl Outcome {
             Outcome::Quality { value } if value.is_nan() || value.abs() > MAX_QUALITY => {
                 Err(OutcomeError::Quality(*value))
             }
-            Outcome::Failed { reason } if super::text::length(reason) > super::text::MAX_TEXT => {
-                Err(OutcomeError::Reason {
-                    got: super::text::length(reason),
-                })
-            }
-            Outcome::Failed { reason } if reason.contains('\0') => Err(OutcomeError::ReasonNul),
+            Outcome::Failed { reason } => match super::text::length(reason) {
+                got if got > super::text::MAX_TEXT => Err(OutcomeError::Reason { got }),
+                _ if reason.contains('\0') => Err(OutcomeError::ReasonNul),
+                _ => Ok(self),
+            },
             _ => Ok(self),
         }
     }

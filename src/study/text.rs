@@ -18,7 +18,7 @@ impl Violation {
     }
 }
 
-/// The longest study name, client id or failure reason, in characters (Unicode scalar
+/// The longest study name, token name or failure reason, in characters (Unicode scalar
 /// values, as JSON Schema's `maxLength` counts them; at most four bytes each).
 pub const MAX_TEXT: usize = 1000;
 
