@@ -105,6 +105,13 @@ async fn bad_requests_get_problem_bodies_and_change_nothing(backend: Backend) {
         // The transport: syntax, media type, size, routes, methods.
         case("malformed JSON", "POST", ask.clone(), "{\"count\": ").expect(400, "malformed-json"),
         case("trailing garbage", "POST", ask.clone(), "{} x").expect(400, "malformed-json"),
+        case(
+            "nested past the bound",
+            "POST",
+            ask.clone(),
+            &format!("{{\"client_id\": {}1{}}}", "[".repeat(200), "]".repeat(200)),
+        )
+        .expect(422, "invalid-request"),
         case("no content type", "POST", ask.clone(), "{}")
             .content_type(None)
             .expect(415, "unsupported-media-type"),

@@ -219,3 +219,81 @@ async fn asks_on_more_studies_than_the_pool_has_connections_all_answer(backend: 
         start.elapsed()
     );
 }
+
+/// Asks on more studies at once than a server runs engine calls: at most
+/// `MAX_RUNNING_ENGINE_CALLS` run at a time (each holds its study's model in memory, so
+/// unbounded concurrent calls on many studies could exhaust it), the others wait their turn,
+/// and every ask is answered. The metrics show both counts.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn engine_calls_beyond_the_cap_wait_their_turn() {
+    use ubo::app::MAX_RUNNING_ENGINE_CALLS;
+    let studies = MAX_RUNNING_ENGINE_CALLS + 4;
+    let server = Arc::new(TestServer::start().await);
+    let mut ids = Vec::new();
+    for i in 0..studies {
+        // Each first ask fits 32 chains of 1500 burn-in sweeps: most of a second of CPU.
+        let study = server
+            .create_study(json!({
+                "name": format!("slow {i}"),
+                "parameters": [{"name": "a", "low": 0, "high": 1}, {"name": "b", "low": 0, "high": 1}],
+                "initial_design": 0,
+                "hyperparameters": {"mode": "mcmc", "particles": 32, "burn_in": 1500},
+                "seed": i
+            }))
+            .await;
+        for k in 0..10 {
+            let (a, b) = (k as f64 / 10.0, ((k * 7) % 10) as f64 / 10.0);
+            let r = server
+                .post(
+                    &format!("/v1/studies/{}/trials", study.id),
+                    &json!({"parameters": {"a": a, "b": b},
+                            "outcome": {"kind": "quality", "value": objective(&[a, b])}}),
+                )
+                .await;
+            let _: Trial = ok(r, 201).await;
+        }
+        ids.push(study.id);
+    }
+    let asks: Vec<_> = ids
+        .iter()
+        .map(|&id| {
+            let server = server.clone();
+            tokio::spawn(async move {
+                server
+                    .post(&format!("/v1/studies/{id}/ask"), &json!({}))
+                    .await
+            })
+        })
+        .collect();
+    let gauge = |text: &str, state: &str| -> usize {
+        let line = format!("ubo_engine_calls{{state=\"{state}\"}} ");
+        text.lines()
+            .find_map(|l| l.strip_prefix(&line))
+            .unwrap_or_else(|| panic!("no {line} in the metrics"))
+            .parse()
+            .unwrap()
+    };
+    let (mut most_running, mut most_waiting) = (0, 0);
+    while !asks.iter().all(|a| a.is_finished()) {
+        let text = server.client.metrics().await.unwrap();
+        most_running = most_running.max(gauge(&text, "running"));
+        most_waiting = most_waiting.max(gauge(&text, "waiting"));
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    for ask in asks {
+        let answer = ask.await.unwrap();
+        assert_eq!(
+            answer.status().as_u16(),
+            200,
+            "{}",
+            answer.text().await.unwrap()
+        );
+    }
+    assert_eq!(
+        most_running, MAX_RUNNING_ENGINE_CALLS,
+        "the cap was never reached, or passed"
+    );
+    assert!(most_waiting > 0, "no call waited");
+    let text = server.client.metrics().await.unwrap();
+    assert_eq!((gauge(&text, "running"), gauge(&text, "waiting")), (0, 0));
+}

@@ -550,6 +550,80 @@ async fn parameters_named_like_object_properties_are_drawn() {
     .await;
 }
 
+/// Sixteen parameters with names at their 128-character bound: a slice's 1024 predictions
+/// take over 2 MB as JSON, so the page splits them by the body limit as well as by the point
+/// bound (1000 points in one request were refused as too large, and the slice showed an error).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_slice_of_sixteen_long_named_parameters_is_drawn() {
+    with_browser(|driver| async move {
+        let Served { server, _dir } = serve(&[]).await;
+        let names: Vec<String> = (0..16)
+            .map(|i| format!("{i:02}{}", "n".repeat(126)))
+            .collect();
+        let names: Vec<&str> = names.iter().map(String::as_str).collect();
+        let study = run_study_on(&server.client, "long names", &names).await;
+        let browser = driver.session().await;
+        open_study_page(&browser, &server, study.id).await;
+        let colours = browser.execute(CANVAS_COLOURS, vec![]).await.unwrap();
+        assert!(
+            colours.as_u64().unwrap() > 50,
+            "{colours} colours on the slice"
+        );
+        finish(browser, None).await;
+    })
+    .await;
+}
+
+/// A study whose model cannot answer in time (its first fit runs past the server's engine
+/// limit) leaves its own row without incumbents, saying why, and the other rows as they are
+/// (one failed `best` once left the whole list empty).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_study_without_an_answer_leaves_the_rest_of_the_list() {
+    with_browser(|driver| async move {
+        let Served { server, _dir } = serve(&["--engine-timeout", "0.2"]).await;
+        let quick = run_study(&server.client, "quick").await;
+        let slow: Study = server
+            .post(
+                "/v1/studies",
+                json!({"name": "slow fit", "parameters": [{"name": "x", "low": 0, "high": 1}],
+                       "initial_design": 0,
+                       "hyperparameters": {"mode": "mcmc", "particles": 64, "burn_in": 2000}}),
+            )
+            .await;
+        for k in 0..40 {
+            let x = f64::from(k) / 40.0;
+            let _: Trial = server
+                .post(
+                    &format!("/v1/studies/{}/trials", slow.id),
+                    json!({"parameters": {"x": x}, "outcome": {"kind": "quality", "value": (6.0 * x).sin()}}),
+                )
+                .await;
+        }
+        let best = best(&server.client, quick.id).await;
+        let browser = driver.session().await;
+        browser.goto(&server.client.url("/")).await.unwrap();
+        wait_count(&browser, "#studies tbody tr", 2).await;
+        let cell = |study: i64, col: &str| {
+            format!("#studies tbody tr[data-study='{study}'] td[data-col='{col}']")
+        };
+        let unscented = num(best.unscented.as_ref().unwrap().value);
+        assert_eq!(text(&browser, &cell(quick.id, "best_unscented")).await, unscented);
+        assert_eq!(text(&browser, &cell(slow.id, "best_unscented")).await, "–");
+        assert_eq!(text(&browser, &cell(slow.id, "completed")).await, "40");
+        let title = browser
+            .find(Locator::Css(&cell(slow.id, "best_unscented")))
+            .await
+            .unwrap()
+            .attr("title")
+            .await
+            .unwrap()
+            .unwrap_or_default();
+        assert!(title.starts_with("no incumbent: "), "title {title:?}");
+        finish(browser, Some(503)).await;
+    })
+    .await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_study_page_shows_trials_incumbents_convergence_and_the_model() {
     with_browser(|driver| async move {

@@ -417,5 +417,18 @@ async fn every_bound_the_server_checks_is_in_the_document() {
         )
         .await;
     assert_eq!(r.status().as_u16(), 422);
+    // A token's name (both refused, so no token is made and the server stays open).
+    let token_name = &schemas["TokenCreate"]["properties"]["name"];
+    for name in [String::new(), "n".repeat(1001)] {
+        assert!(
+            breaks(token_name, &json!(name)),
+            "the document allows {name:?}"
+        );
+        let r = server
+            .post("/v1/tokens", &json!({"name": name, "scope": "read"}))
+            .await;
+        assert_eq!(r.status().as_u16(), 422, "token name {name:?}");
+    }
+    assert!(!breaks(token_name, &json!("n".repeat(1000))));
     server.stop().await;
 }

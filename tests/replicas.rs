@@ -317,3 +317,90 @@ async fn a_killed_replica_loses_nothing_and_the_other_serves_on() {
     );
     check_final(&[&replicas.clients[0]], &db, study.id, &told).await;
 }
+
+/// Another replica holding a study's lock (here a plain connection holding the study's
+/// advisory lock, as a long engine call would): asks on that study whose clients give up hold
+/// no connection afterwards (each once kept one until the lock came, so that after 16 the pool
+/// was dry and calls on other studies failed after its 30 s wait), and an import that waited
+/// while the study was deleted answers 404 (it was a 500, a foreign-key violation).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_study_held_elsewhere_costs_the_other_studies_nothing() {
+    use sqlx::Connection;
+    if !Backend::Postgres.available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let db = Backend::Postgres.fresh_db(dir.path()).await;
+    let server = Binary::start(&db, &[]).await;
+    let held: ubo::wire::Study = server.post("/v1/studies", study_body()).await;
+    let other: ubo::wire::Study = server.post("/v1/studies", study_body()).await;
+    let mut holder = sqlx::PgConnection::connect(&db).await.unwrap();
+    sqlx::query("BEGIN").execute(&mut holder).await.unwrap();
+    sqlx::query("SELECT pg_advisory_xact_lock($1)")
+        .bind(held.id)
+        .execute(&mut holder)
+        .await
+        .unwrap();
+    let impatient = Client::with_timeout(server.client.base(), Duration::from_millis(300)).unwrap();
+    for _ in 0..24 {
+        let gave_up = impatient.ask(held.id, &AskRequest::default()).await;
+        assert!(
+            gave_up.is_err_and(|e| e.status().is_none()),
+            "an ask went through"
+        );
+    }
+    let waiting = || async {
+        let mut watcher = sqlx::PgConnection::connect(&db).await.unwrap();
+        let n: i64 = sqlx::query_scalar(
+            "SELECT count(*) FROM pg_stat_activity WHERE application_name = 'ubo' \
+             AND state = 'active' AND query LIKE '%advisory_xact_lock%'",
+        )
+        .fetch_one(&mut watcher)
+        .await
+        .unwrap();
+        n
+    };
+    let mut still_waiting = waiting().await;
+    for _ in 0..20 {
+        if still_waiting == 0 {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        still_waiting = waiting().await;
+    }
+    assert_eq!(still_waiting, 0, "connections still waiting for the lock");
+    let patient = Client::with_timeout(server.client.base(), Duration::from_secs(10)).unwrap();
+    let asked = patient
+        .ask(other.id, &AskRequest::default())
+        .await
+        .expect("an ask on another study");
+    assert_eq!(asked.trials.len(), 1);
+
+    // An import waits for the lock; the study is deleted meanwhile.
+    let import = tokio::spawn({
+        let patient = patient.clone();
+        async move {
+            patient
+                .post::<_, Value>(
+                    &format!("/v1/studies/{}/trials", held.id),
+                    &json!({"parameters": {"a": 0.5, "b": 0.5},
+                            "outcome": {"kind": "quality", "value": 0.1}}),
+                )
+                .await
+        }
+    });
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    assert!(
+        !import.is_finished(),
+        "the import did not wait for the lock"
+    );
+    sqlx::query("DELETE FROM studies WHERE id = $1")
+        .bind(held.id)
+        .execute(&mut holder)
+        .await
+        .unwrap();
+    sqlx::query("COMMIT").execute(&mut holder).await.unwrap();
+    let refused = import.await.unwrap().unwrap_err();
+    assert_eq!(refused.status(), Some(404), "{refused}");
+    assert_eq!(refused.kind(), Some("study-not-found"));
+}

@@ -3,7 +3,7 @@
 //! in parallel; the least recently used idle engines are dropped beyond a capacity.
 
 use std::collections::HashMap;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -35,13 +35,63 @@ pub struct EngineSlot {
     deleted: bool,
 }
 
-/// What bounds an engine call: a time limit, and the server's shutdown.
+/// What bounds an engine call: a time limit, the server's shutdown, and how many calls run at
+/// once.
 #[derive(Debug, Clone)]
 pub struct EngineLimits {
     pub timeout: Duration,
     /// Set when the server shuts down: every running call stops at its next step.
     pub shutdown: Arc<AtomicBool>,
+    /// The server's engine calls: at most [`MAX_RUNNING_ENGINE_CALLS`] run at once.
+    pub calls: Arc<EngineCalls>,
 }
+
+/// The permits of the engine calls that run at once, and how many calls wait for one.
+#[derive(Debug)]
+pub struct EngineCalls {
+    permits: Arc<tokio::sync::Semaphore>,
+    waiting: AtomicUsize,
+}
+
+impl Default for EngineCalls {
+    fn default() -> Self {
+        Self {
+            permits: Arc::new(tokio::sync::Semaphore::new(MAX_RUNNING_ENGINE_CALLS)),
+            waiting: AtomicUsize::new(0),
+        }
+    }
+}
+
+impl EngineCalls {
+    /// A permit to run one call, waited for until `by`; none when `by` came first.
+    async fn permit(&self, by: Instant) -> Option<tokio::sync::OwnedSemaphorePermit> {
+        self.waiting.fetch_add(1, Ordering::Relaxed);
+        let permit = tokio::time::timeout_at(by.into(), self.permits.clone().acquire_owned()).await;
+        self.waiting.fetch_sub(1, Ordering::Relaxed);
+        Some(
+            permit
+                .ok()?
+                .expect("the engine calls' semaphore is never closed"),
+        )
+    }
+
+    /// The calls running now.
+    pub fn running(&self) -> usize {
+        MAX_RUNNING_ENGINE_CALLS - self.permits.available_permits()
+    }
+
+    /// The calls waiting for a permit now.
+    pub fn waiting(&self) -> usize {
+        self.waiting.load(Ordering::Relaxed)
+    }
+}
+
+/// Engine calls one server runs at once, over all studies; more wait for a permit, within their
+/// request's time. Each call already uses every core (its chains and candidates in parallel),
+/// so more at once would not finish sooner, but each holds its study's model in memory (up to
+/// a few hundred megabytes for 1000 observations and 64 particles): unbounded, concurrent
+/// calls on many studies could exhaust the machine's memory.
+pub const MAX_RUNNING_ENGINE_CALLS: usize = 8;
 
 /// The least time an engine call is started with when its request's own limit leaves less:
 /// below it the call answers 503 at once rather than start and stop.
@@ -55,6 +105,7 @@ impl Default for EngineLimits {
         Self {
             timeout: DEFAULT_ENGINE_TIMEOUT,
             shutdown: Arc::default(),
+            calls: Arc::default(),
         }
     }
 }
@@ -156,18 +207,24 @@ impl EngineSlot {
         answer_by: Instant,
         call: impl FnOnce(&mut Engine) -> Result<R, EngineError> + Send + 'static,
     ) -> Result<(EngineRun<R>, StudyLock), AppError> {
+        let waited_too_long = || AppError::EngineTimeout {
+            study_id: study.id,
+            allowed: std::time::Duration::ZERO,
+            by_request: true,
+            kept: None,
+        };
+        let permit = limits
+            .calls
+            .permit(answer_by)
+            .await
+            .ok_or_else(waited_too_long)?;
         let started = Instant::now();
         let deadline = (started + limits.timeout).min(answer_by);
         let left = answer_by.saturating_duration_since(started);
         if left < MIN_ENGINE_TIME && left < limits.timeout {
-            // The request's time (all but) ran out while it waited for the slot: a call started
-            // now would stop at once, and its failure would drop the warm engine.
-            return Err(AppError::EngineTimeout {
-                study_id: study.id,
-                allowed: std::time::Duration::ZERO,
-                by_request: true,
-                kept: None,
-            });
+            // The request's time (all but) ran out while it waited for the slot or a permit: a
+            // call started now would stop at once, and its failure would drop the warm engine.
+            return Err(waited_too_long());
         }
         let mut engine = match self.engine.take() {
             Some(engine) => engine,
@@ -193,6 +250,9 @@ impl EngineSlot {
         }));
         let before = engine.chain_state().cloned();
         let joined = tokio::task::spawn_blocking(move || {
+            // Held by the computation itself: a call whose request went away holds it until it
+            // has stopped.
+            let _running = permit;
             let start = Instant::now();
             let value = call(&mut engine);
             (engine, value, start.elapsed())

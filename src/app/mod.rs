@@ -16,7 +16,10 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use engines::EngineSlot;
-pub use engines::{DEFAULT_ENGINE_TIMEOUT, ENGINE_POOL_CAPACITY, EngineLimits, EnginePool};
+pub use engines::{
+    DEFAULT_ENGINE_TIMEOUT, ENGINE_POOL_CAPACITY, EngineCalls, EngineLimits, EnginePool,
+    MAX_RUNNING_ENGINE_CALLS,
+};
 pub use error::AppError;
 pub use gate::{Denied, Gate};
 pub use observations::{ObservationLog, StudyData};
@@ -215,6 +218,11 @@ impl StudyService {
     /// The engine pool.
     pub fn engines(&self) -> &EnginePool {
         &self.engines
+    }
+
+    /// The server's engine calls, running and waiting (for the metrics).
+    pub fn engine_calls(&self) -> &EngineCalls {
+        &self.limits.calls
     }
 
     /// Makes an API token: the record, and the secret to show once.
@@ -464,8 +472,10 @@ impl StudyService {
         let point = unit_point(&study.space, parameters, "/parameters")?;
         let outcome = checked(outcome, "/outcome")?;
         let slot = self.engines.slot(id);
-        let _slot = slot.lock().await;
+        let mut slot = slot.lock().await;
         let lock = self.db.lock_study(id).await?;
+        // Deleted while this waited for the lock (here or on another server): not found.
+        slot.study(&self.db, id).await?;
         check_room(id, &self.db.counts(id).await?, 1)?;
         let trial = self.db.import(lock, &point, &outcome).await?;
         let view = self.view(&study, trial).await?;

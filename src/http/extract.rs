@@ -58,6 +58,10 @@ fn check_json_content_type(request: &Request) -> Result<(), ApiError> {
     }
 }
 
+/// The deepest nesting of arrays and objects a request body may have (serde_json's recursion
+/// limit).
+pub const MAX_NESTING: usize = 128;
+
 /// Parses a JSON document into `T`, naming the field at fault. Every request body of this API
 /// is a JSON object: anything else (an array, which serde would read as a struct's fields in
 /// order, a string, a number) is refused.
@@ -80,7 +84,18 @@ pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
             "the request body must be a JSON object ({...})",
         ));
     }
-    serde_json::from_slice::<IgnoredAny>(bytes).map_err(|e| malformed(&e))?;
+    serde_json::from_slice::<IgnoredAny>(bytes).map_err(|e| {
+        // Well-formed, but nested deeper than serde_json reads (128 levels): a bound, not
+        // broken JSON.
+        if e.to_string().starts_with("recursion limit exceeded") {
+            ApiError::invalid(
+                "",
+                format!("the document nests arrays and objects deeper than {MAX_NESTING} levels, the most this API reads"),
+            )
+        } else {
+            malformed(&e)
+        }
+    })?;
     let mut deserializer = serde_json::Deserializer::from_slice(bytes);
     serde_path_to_error::deserialize(&mut deserializer).map_err(|e| {
         let pointer = json_pointer(e.path());

@@ -11,6 +11,7 @@ use axum::http::Method;
 use axum::middleware::Next;
 use axum::response::Response;
 
+use crate::app::{EngineCalls, MAX_RUNNING_ENGINE_CALLS};
 use crate::study::TrialState;
 
 use super::AppState;
@@ -73,8 +74,9 @@ impl Metrics {
             .or_default() += 1;
     }
 
-    /// The exposition text, with the trial counts read from the database.
-    pub fn render(&self, trials: &[(TrialState, u64)]) -> String {
+    /// The exposition text, with the trial counts read from the database and the engine calls
+    /// running and waiting now.
+    pub fn render(&self, trials: &[(TrialState, u64)], engine_calls: &EngineCalls) -> String {
         let mut out = String::new();
         out.push_str(
             "# HELP ubo_http_requests_total HTTP requests by route template, method and status.\n",
@@ -106,6 +108,16 @@ impl Metrics {
                 .map_or(0, |(_, n)| *n);
             let _ = writeln!(out, "ubo_trials{{state=\"{}\"}} {n}", state.as_str());
         }
+        let _ = writeln!(
+            out,
+            "# HELP ubo_engine_calls Engine calls (fits, suggestions, best, predict) by state: \
+             running (at most {MAX_RUNNING_ENGINE_CALLS} at once) or waiting to run.\n\
+             # TYPE ubo_engine_calls gauge\n\
+             ubo_engine_calls{{state=\"running\"}} {}\n\
+             ubo_engine_calls{{state=\"waiting\"}} {}",
+            engine_calls.running(),
+            engine_calls.waiting()
+        );
         out
     }
 }

@@ -35,7 +35,8 @@ use handlers::{model, ops, studies, tokens, trials};
 pub use listen::ConnectionLimits;
 pub use metrics::Metrics;
 
-/// The largest request body accepted, in bytes.
+/// The largest request body accepted, in bytes (the dashboard's `api.js` holds the same
+/// number, to split its predictions).
 pub const BODY_LIMIT: usize = 1 << 20;
 
 /// What bounds a request.

@@ -1,7 +1,9 @@
 //! The OpenAPI 3 document of the API, generated from the handlers and wire types (utoipa).
 //! `openapi/openapi.json` holds the committed copy; `tests/openapi.rs` keeps them equal.
 
+use utoipa::openapi::header::{Header, HeaderBuilder};
 use utoipa::openapi::path::Operation;
+use utoipa::openapi::schema::{ObjectBuilder, Type};
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityRequirement, SecurityScheme};
 use utoipa::openapi::{ContentBuilder, OpenApi as Document, Ref, ResponseBuilder};
 use utoipa::{Modify, OpenApi};
@@ -64,8 +66,10 @@ pub fn document_json() -> String {
     text
 }
 
-/// Adds the problem responses every operation can give: 400, 413, 415 and 422 where there is a
-/// request body or query, 404 where there is a path parameter, 405 and 500 everywhere.
+/// Adds the problem responses every operation can give: 400 and 422 where there is a request
+/// body or query, 408 and 415 where there is a body, 404 where there is a path parameter, 401
+/// on the /v1 routes, and 403, 405, 413, 500 and 503 everywhere (the Host and Origin checks
+/// and the body limit come before routing); and the headers that go with them.
 struct ProblemResponses;
 
 impl Modify for ProblemResponses {
@@ -89,8 +93,18 @@ impl Modify for ProblemResponses {
                 ),
             );
         for (path, item) in openapi.paths.paths.iter_mut() {
-            let has_path_params = path.contains('{');
-            let guarded = path.starts_with("/v1/");
+            let route = Route {
+                path_params: path.matches('{').count(),
+                guarded: path.starts_with("/v1/"),
+                missing: if path.starts_with("/v1/tokens/") {
+                    "No such token"
+                } else if path.contains("{trial_id}") {
+                    "No such study or trial"
+                } else {
+                    "No such study"
+                },
+            };
+            let guarded = route.guarded;
             let operations = [
                 &mut item.get,
                 &mut item.post,
@@ -98,7 +112,7 @@ impl Modify for ProblemResponses {
                 &mut item.put,
             ];
             for operation in operations.into_iter().flatten() {
-                add_problems(operation, has_path_params, guarded);
+                add_problems(operation, &route);
                 if guarded {
                     operation.security = Some(vec![SecurityRequirement::new(
                         "bearer",
@@ -113,39 +127,56 @@ impl Modify for ProblemResponses {
 /// The operations that run the engine, and so may answer 503.
 const ENGINE_OPERATIONS: [&str; 3] = ["ask", "best", "predict"];
 
-fn add_problems(operation: &mut Operation, has_path_params: bool, guarded: bool) {
+/// What the problem responses of a route's operations depend on.
+struct Route {
+    path_params: usize,
+    guarded: bool,
+    /// The 404's description.
+    missing: &'static str,
+}
+
+fn add_problems(operation: &mut Operation, route: &Route) {
     let takes_input = operation.request_body.is_some()
         || operation
             .parameters
             .as_ref()
-            .is_some_and(|p| p.len() > usize::from(has_path_params));
-    let mut statuses = vec![("405", "Method not allowed on this path")];
-    if takes_input || has_path_params {
+            .is_some_and(|p| p.len() > route.path_params);
+    let mut statuses = vec![(
+        "405",
+        "Method not allowed on this path (`Allow` lists those that are)",
+    )];
+    if takes_input || route.path_params > 0 {
         statuses.push((
             "400",
-            "Malformed request: JSON syntax, path or query parameters",
+            "Malformed request: JSON syntax, path or query parameters (an unknown query \
+             parameter is refused)",
         ));
     }
+    statuses.push((
+        "413",
+        "Request body too large (any route: the limit is checked before routing)",
+    ));
     if operation.request_body.is_some() {
         statuses.push((
             "408",
             "The request body did not arrive within --body-timeout (request-timeout)",
         ));
-        statuses.push(("413", "Request body too large"));
         statuses.push(("415", "Content-Type is not application/json"));
     }
     if takes_input {
         statuses.push(("422", "Invalid values; `errors` points at each"));
     }
-    if has_path_params {
-        statuses.push(("404", "No such study or trial"));
+    if route.path_params > 0 {
+        statuses.push(("404", route.missing));
     }
-    if guarded {
+    if route.guarded {
         statuses.push(("401", "No, unknown or revoked API token"));
         statuses.push((
             "403",
             "The token's scope is too small, or the Host or Origin is refused",
         ));
+    } else {
+        statuses.push(("403", "The Host or Origin is refused"));
     }
     if ENGINE_OPERATIONS.contains(&operation.operation_id.as_deref().unwrap_or_default()) {
         statuses.push((
@@ -165,8 +196,11 @@ fn add_problems(operation: &mut Operation, has_path_params: bool, guarded: bool)
     }
     statuses.push(("500", "Storage or engine failure"));
     for (status, description) in statuses {
-        let response = ResponseBuilder::new()
-            .description(description)
+        let mut response = ResponseBuilder::new().description(description);
+        if let Some((name, about)) = header_of(status) {
+            response = response.header(name, header(about));
+        }
+        let response = response
             .content(
                 wire::PROBLEM_CONTENT_TYPE,
                 ContentBuilder::new()
@@ -180,4 +214,24 @@ fn add_problems(operation: &mut Operation, has_path_params: bool, guarded: bool)
             .entry(status.to_owned())
             .or_insert(response.into());
     }
+}
+
+/// The header a problem response of `status` carries.
+fn header_of(status: &str) -> Option<(&'static str, &'static str)> {
+    match status {
+        "401" => Some((
+            "WWW-Authenticate",
+            "`Bearer realm=\"ubo\"` (RFC 6750): the call needs a bearer token",
+        )),
+        "405" => Some(("Allow", "The methods the path has")),
+        _ => None,
+    }
+}
+
+/// A string header described by `description`.
+fn header(description: &str) -> Header {
+    HeaderBuilder::new()
+        .schema(Some(ObjectBuilder::new().schema_type(Type::String)))
+        .description(Some(description))
+        .build()
 }

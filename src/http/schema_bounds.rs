@@ -45,6 +45,7 @@ pub fn apply(doc: &mut Value) {
     let dims = Space::MAX_DIMENSIONS;
 
     c(doc, &["StudyCreate", "properties", "name"], text(MAX_TEXT));
+    c(doc, &["TokenCreate", "properties", "name"], text(MAX_TEXT));
     c(
         doc,
         &["StudyCreate", "properties", "parameters"],

@@ -13,7 +13,8 @@
 //!   a study's engine calls are serialised inside the process (the engine pool's slot lock),
 //!   so [`StudyLock`] holds nothing.
 //! - PostgreSQL: one pool; any number of servers on one database. [`StudyLock`] is a
-//!   transaction holding `pg_advisory_xact_lock(study_id)`, so the engine calls of a study
+//!   transaction holding the study's transaction-level advisory lock (see
+//!   [`postgres::begin_locked`]), so the engine calls of a study
 //!   (read pending points, fit, store the suggestions and the chain) and every insert of its
 //!   trials run one at a time across all servers, and trial ids of a study commit in order.
 //!
@@ -218,7 +219,7 @@ pub(crate) use with_backend;
 /// A study held for one engine call: taken before the study's pending points are read, kept
 /// while the engine fits and suggests, and given back to [`Db::insert_asked`] or
 /// [`Db::save_chain`], which write under it and release it; dropping it releases it too.
-/// On PostgreSQL a transaction holding `pg_advisory_xact_lock(study_id)`; on SQLite nothing
+/// On PostgreSQL a transaction holding the study's advisory lock; on SQLite nothing
 /// (one server per file, which serialises a study's engine calls itself).
 pub struct StudyLock {
     study_id: Id,

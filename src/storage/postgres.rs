@@ -53,9 +53,19 @@ impl Pools {
     }
 }
 
-/// A transaction holding `pg_advisory_xact_lock(study_id)`: writes to one study's trials that
-/// must not interleave (asks, imports, deletes) run one at a time across all servers. Taken
-/// under one of the server's [`MAX_STUDY_LOCKS`] permits, held as long as the transaction.
+/// How often a server tries again for a study lock another server holds: first after
+/// [`LOCK_RETRY_FIRST`], each wait twice the last, at most [`LOCK_RETRY_MAX`].
+const LOCK_RETRY_FIRST: Duration = Duration::from_millis(1);
+const LOCK_RETRY_MAX: Duration = Duration::from_millis(20);
+
+/// A transaction holding the transaction-level advisory lock of `study_id`: writes to one
+/// study's trials that must not interleave (asks, imports, deletes) run one at a time across
+/// all servers. Taken under one of the server's [`MAX_STUDY_LOCKS`] permits, held as long as
+/// the transaction. Waited for by trying (`pg_try_advisory_xact_lock`) and sleeping between
+/// tries, not by `pg_advisory_xact_lock`: a request dropped while waiting (its client gone,
+/// its time up) then gives its connection back at once, where a waiting statement kept it
+/// until the lock came (each retry of a client that gave up took one more connection, until
+/// the pool was empty and requests on other studies failed).
 pub async fn begin_locked(pools: &Pools, study_id: Id) -> Result<Locked> {
     let permit = pools
         .locks
@@ -64,10 +74,15 @@ pub async fn begin_locked(pools: &Pools, study_id: Id) -> Result<Locked> {
         .await
         .expect("the study locks' semaphore is never closed");
     let mut tx = pools.write.begin().await?;
-    sqlx::query("SELECT pg_advisory_xact_lock($1)")
+    let mut retry = LOCK_RETRY_FIRST;
+    while !sqlx::query_scalar::<_, bool>("SELECT pg_try_advisory_xact_lock($1)")
         .bind(study_id)
-        .execute(&mut *tx)
-        .await?;
+        .fetch_one(&mut *tx)
+        .await?
+    {
+        tokio::time::sleep(retry).await;
+        retry = (retry * 2).min(LOCK_RETRY_MAX);
+    }
     Ok(Locked {
         tx,
         _permit: permit,
@@ -133,6 +148,14 @@ macro_rules! postgres_lease_from_now {
     };
 }
 pub(crate) use postgres_lease_from_now as lease_from_now;
+
+/// Ends a `SELECT` that locks the rows it reads, skipping those another transaction holds.
+macro_rules! postgres_lock_skipping_locked {
+    () => {
+        " FOR UPDATE SKIP LOCKED"
+    };
+}
+pub(crate) use postgres_lock_skipping_locked as lock_skipping_locked;
 
 /// `$column` is one of the ids of the JSON array bound to `$p`.
 macro_rules! postgres_in_json_ids {

@@ -115,6 +115,14 @@ macro_rules! sqlite_lease_from_now {
 }
 pub(crate) use sqlite_lease_from_now as lease_from_now;
 
+/// Nothing: a SQLite file has one writer at a time, so no row is held by another.
+macro_rules! sqlite_lock_skipping_locked {
+    () => {
+        ""
+    };
+}
+pub(crate) use sqlite_lock_skipping_locked as lock_skipping_locked;
+
 /// `$column` is one of the ids of the JSON array bound to `$p`.
 macro_rules! sqlite_in_json_ids {
     ($column:literal, $p:literal) => {

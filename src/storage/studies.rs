@@ -201,11 +201,18 @@ impl Db {
     }
 
     /// Deletes a study and its trials; false when there was no such study. Waits for the
-    /// study's running engine call on any server (its [`super::StudyLock`]).
+    /// study's running engine call on any server (its [`super::StudyLock`]). The trials go
+    /// first, then the study's row: a tell takes its trial's row, then the study's (its state
+    /// change bumps the study's version), so a delete that took the study's row first and
+    /// then its trials (the cascade) could deadlock with it on PostgreSQL.
     pub async fn delete_study(&self, id: Id) -> Result<bool> {
         let lock = self.lock_study(id).await?;
         let deleted = with_backend!(self, |pools, d| {
             let mut tx = d::writer(pools, lock).await?;
+            sqlx::query("DELETE FROM trials WHERE study_id = $1")
+                .bind(id)
+                .execute(&mut *tx)
+                .await?;
             let done = sqlx::query("DELETE FROM studies WHERE id = $1")
                 .bind(id)
                 .execute(&mut *tx)

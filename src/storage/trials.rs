@@ -319,21 +319,47 @@ impl Db {
     }
 
     /// Expires the pending trials whose lease has run out, of one study or of all; returns how
-    /// many. Servers sweeping at once expire each trial once (the second finds it expired).
+    /// many. Study by study, each in one statement that first takes its trials' row locks in
+    /// trial order, skipping rows another statement holds (on PostgreSQL: `FOR UPDATE SKIP
+    /// LOCKED`; SQLite has one writer): a statement then waits only for the study's row (each
+    /// trial's state change bumps its study's version), never for a trial while holding a
+    /// study, so expiries running at once on several servers, asks and tells cannot deadlock
+    /// (one statement over all studies, or rows locked in another statement's order, did). A
+    /// trial skipped here is being expired, or told, by the statement that holds it.
     pub async fn expire_leases(&self, study_id: Option<Id>) -> Result<u64> {
-        let done = with_backend!(self, |pools, d| {
-            sqlx::query(concat!(
-                "UPDATE trials SET state = 'expired', finished_at = lease_expires_at
-                 WHERE state = 'pending' AND lease_expires_at <= ",
-                d::now!(),
-                " AND ($1 IS NULL OR study_id = $1)"
-            ))
-            .bind(study_id)
-            .execute(&pools.write)
-            .await?
-            .rows_affected()
-        });
-        Ok(done)
+        let studies = match study_id {
+            Some(id) => vec![id],
+            None => with_backend!(self, |pools, d| {
+                sqlx::query_scalar(concat!(
+                    "SELECT DISTINCT study_id FROM trials
+                     WHERE state = 'pending' AND lease_expires_at <= ",
+                    d::now!(),
+                    " ORDER BY study_id"
+                ))
+                .fetch_all(&pools.read)
+                .await?
+            }),
+        };
+        let mut expired = 0;
+        for id in studies {
+            expired += with_backend!(self, |pools, d| {
+                sqlx::query(concat!(
+                    "UPDATE trials SET state = 'expired', finished_at = lease_expires_at
+                     WHERE state = 'pending' AND id IN (
+                         SELECT id FROM trials
+                         WHERE study_id = $1 AND state = 'pending' AND lease_expires_at <= ",
+                    d::now!(),
+                    " ORDER BY id",
+                    d::lock_skipping_locked!(),
+                    ")"
+                ))
+                .bind(id)
+                .execute(&pools.write)
+                .await?
+                .rows_affected()
+            });
+        }
+        Ok(expired)
     }
 
     /// The trial `trial_id` of study `study_id`, if it exists.

@@ -990,13 +990,17 @@ fn in_batches<T>(
     Ok(out)
 }
 
-/// Mean and standard deviation of the outputs; a constant data set keeps scale 1.
+/// Mean and standard deviation of the outputs. A data set whose spread is within the rounding
+/// of its own values (64 ulps of its largest |y|), or not a normal float, is constant and keeps
+/// scale 1. The floor is relative, so that qualities told in any unit are modelled alike
+/// (an absolute floor of 1e-12 made qualities of size 1e-13 a constant).
 fn standardise(y: &[f64]) -> Standardisation {
     let n = y.len() as f64;
     let mean = y.iter().sum::<f64>() / n;
-    let var = y.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
-    let scale = if var.sqrt() > 1e-12 * (1.0 + mean.abs()) {
-        var.sqrt()
+    let spread = (y.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+    let size = y.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+    let scale = if spread.is_normal() && spread > 64.0 * f64::EPSILON * size {
+        spread
     } else {
         1.0
     };
@@ -1009,4 +1013,40 @@ fn argmax(values: &[f64]) -> usize {
         .iter()
         .enumerate()
         .fold(0, |best, (i, v)| if *v > values[best] { i } else { best })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::standardise;
+
+    #[test]
+    fn outputs_are_scaled_alike_in_any_unit() {
+        let y = [0.3, -1.2, 0.05, 2.5, 0.0];
+        let unit = standardise(&y);
+        for factor in [1e-13, 1e-100, 1e13] {
+            let scaled: Vec<f64> = y.iter().map(|v| v * factor).collect();
+            let s = standardise(&scaled);
+            assert!(
+                (s.scale / (unit.scale * factor) - 1.0).abs() < 1e-12,
+                "factor {factor}: scale {} against {}",
+                s.scale,
+                unit.scale * factor
+            );
+        }
+        // y around 1e15 that differ by hundreds: a spread, not rounding.
+        let large: Vec<f64> = y.iter().map(|v| 1e15 + 100.0 * v).collect();
+        assert!((standardise(&large).scale / (100.0 * unit.scale) - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn constant_outputs_keep_scale_one() {
+        for y in [
+            vec![0.1; 7],
+            vec![0.0; 3],
+            vec![1e-323, 1e-323, 5e-324],
+            vec![-4e9; 5],
+        ] {
+            assert_eq!(standardise(&y).scale, 1.0, "{y:?}");
+        }
+    }
 }

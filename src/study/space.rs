@@ -191,16 +191,22 @@ impl Space {
             .collect()
     }
 
-    /// Maps a unit-cube point to user units, low + u (high - low); `high` where that sum
-    /// rounds to infinity (bounds near the largest float), which JSON cannot carry. (Finite
-    /// sums are kept as they are, even an ulp past `high`: the stored trials' bits stay.)
+    /// Maps a unit-cube point to user units, low + u (high - low), within [low, high]: that sum
+    /// can round an ulp past `high` (low -0.1, high 0.2, u = 1 gives 0.20000000000000004),
+    /// and a point the server hands out must pass its own bounds check (and a robot's), so it
+    /// is clamped; `high` where the sum rounds to infinity (bounds near the largest float),
+    /// which JSON cannot carry.
     pub fn from_unit(&self, unit: &[f64]) -> Vec<f64> {
         self.parameters
             .iter()
             .zip(unit)
             .map(|(p, &u)| {
                 let x = p.low + u.clamp(0.0, 1.0) * (p.high - p.low);
-                if x.is_finite() { x } else { p.high }
+                if x.is_finite() {
+                    x.clamp(p.low, p.high)
+                } else {
+                    p.high
+                }
             })
             .collect()
     }
@@ -243,6 +249,27 @@ mod tests {
         assert!((u[0] - 0.5).abs() < 1e-12 && (u[1] - 0.25).abs() < 1e-12);
         let back = s.from_unit(&u);
         assert!((back[0]).abs() < 1e-12 && (back[1] - 0.025).abs() < 1e-12);
+    }
+
+    #[test]
+    fn points_handed_out_pass_the_bounds_check() {
+        // -0.1 + 1.0 * (0.2 - -0.1) rounds to 0.20000000000000004, an ulp past the bound.
+        let s = Space::new(vec![Parameter {
+            name: "x".into(),
+            low: -0.1,
+            high: 0.2,
+        }])
+        .unwrap();
+        let p = &s.parameters()[0];
+        assert!(
+            p.low + (p.high - p.low) > p.high,
+            "the sum itself overshoots"
+        );
+        for u in [0.0, 1.0, 0.5, 1.0 - f64::EPSILON] {
+            let x = s.from_unit(&[u]);
+            assert!(s.to_unit(&x).is_ok(), "{x:?} from unit {u} is refused");
+        }
+        assert_eq!(s.from_unit(&[1.0]), vec![0.2]);
     }
 
     #[test]

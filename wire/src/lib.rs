@@ -230,8 +230,10 @@ pub struct Progress {
     pub total: u64,
     /// Trials created by ask (imported ones excluded).
     pub asked: u64,
+    #[schema(required = true)]
     pub budget: Option<u64>,
     /// Trials ask may still hand out; none without a budget.
+    #[schema(required = true)]
     pub budget_left: Option<u64>,
 }
 
@@ -304,24 +306,30 @@ pub struct Trial {
     pub state: TrialState,
     pub origin: TrialOrigin,
     /// Index into the initial design, for initial-design trials.
+    #[schema(required = true)]
     pub design_index: Option<u32>,
     /// The client that asked for it, if it gave an id.
+    #[schema(required = true)]
     pub client_id: Option<String>,
     /// The point in the user's units.
     #[schema(value_type = BTreeMap<String, f64>)]
     pub parameters: Assignment,
     /// The point in the unit cube, in parameter order.
     pub unit: Vec<f64>,
+    #[schema(required = true)]
     pub outcome: Option<Outcome>,
     /// What the trial contributes to the model (quality, or penalised collision); none when the
     /// trial is pending, failed or abandoned.
+    #[schema(required = true)]
     pub target: Option<f64>,
     /// RFC 3339, UTC.
     pub created_at: String,
+    #[schema(required = true)]
     pub finished_at: Option<String>,
     /// Until when the trial is held (RFC 3339, UTC, the server's clock): for a pending trial,
     /// when its lease runs out (a heartbeat extends it by the study's `lease_seconds`); for an
     /// expired one, when it ran out; null once told.
+    #[schema(required = true)]
     pub lease_expires_at: Option<String>,
 }
 
@@ -425,7 +433,9 @@ pub struct Best {
     pub strategy: Strategy,
     /// Completed trials in the model.
     pub observations: u64,
+    #[schema(required = true)]
     pub observed: Option<Incumbent>,
+    #[schema(required = true)]
     pub unscented: Option<Incumbent>,
 }
 
@@ -487,6 +497,7 @@ pub struct Token {
     pub scope: TokenScope,
     /// RFC 3339, UTC.
     pub created_at: String,
+    #[schema(required = true)]
     pub revoked_at: Option<String>,
 }
 

@@ -80,11 +80,21 @@ export async function all(path) {
   }
 }
 
-/** Predictions at `points`, in order, in as many requests as the point bound needs. */
+/** The largest request body the server takes (its BODY_LIMIT), in bytes. */
+const BODY_LIMIT = 1 << 20;
+
+/**
+ * Predictions at `points`, in order, in as many requests as the point bound and the body
+ * limit need (a point of 16 parameters with long names takes over a kilobyte, so 1000 of
+ * them can exceed the limit).
+ */
 export async function predict(studyId, points) {
   const out = [];
-  for (let i = 0; i < points.length; i += MAX_PREDICT_POINTS) {
-    const chunk = points.slice(i, i + MAX_PREDICT_POINTS);
+  const longest = Math.max(1, ...points.map((p) => new TextEncoder().encode(JSON.stringify(p)).length));
+  // The longest point times the count stays within half the limit: room for the envelope.
+  const perRequest = Math.max(1, Math.min(MAX_PREDICT_POINTS, Math.floor(BODY_LIMIT / 2 / (longest + 1))));
+  for (let i = 0; i < points.length; i += perRequest) {
+    const chunk = points.slice(i, i + perRequest);
     const answer = await post(`/v1/studies/${studyId}/predict`, { points: chunk });
     out.push(...answer.predictions);
   }

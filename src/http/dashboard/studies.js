@@ -16,16 +16,26 @@ export function createListView() {
     const key = JSON.stringify(study.progress);
     const cached = bestCache.get(study.id);
     if (cached && cached.key === key) return cached.best;
-    const best = await api.get(`/v1/studies/${study.id}/best`);
+    let best;
+    try {
+      best = await api.get(`/v1/studies/${study.id}/best`);
+    } catch (problem) {
+      // One study whose model cannot answer (its fit ran past the engine's time limit, say)
+      // leaves its own row without incumbents, not the whole list blank; asked again next time.
+      if (!(problem instanceof api.ApiProblem)) throw problem;
+      return { problem };
+    }
     bestCache.set(study.id, { key, best });
     return best;
   }
 
   function row(study, best) {
     const p = study.progress;
-    const cell = (col, text, cls = "num") => el("td", { class: cls, dataset: { col } }, text);
+    const cell = (col, text, cls = "num", title = undefined) =>
+      el("td", { class: cls, dataset: { col }, title }, text);
     const unit = best && best.unscented;
     const observed = best && best.observed;
+    const unavailable = best && best.problem && `no incumbent: ${best.problem.detail}`;
     return el(
       "tr",
       { dataset: { study: study.id } },
@@ -39,8 +49,8 @@ export function createListView() {
       cell("parameters", study.parameters.map((q) => q.name).join(", "), ""),
       ...STATES.map((s) => cell(s, p[s])),
       cell("budget_left", p.budget_left === null || p.budget_left === undefined ? "∞" : p.budget_left),
-      cell("best_observed", observed ? num(observed.value) : "–"),
-      cell("best_unscented", unit ? num(unit.value) : "–"),
+      cell("best_observed", observed ? num(observed.value) : "–", "num", unavailable),
+      cell("best_unscented", unit ? num(unit.value) : "–", "num", unavailable),
     );
   }
 

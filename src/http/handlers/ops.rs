@@ -25,7 +25,7 @@ pub async fn healthz(State(state): State<AppState>) -> Result<axum::Json<Health>
 #[utoipa::path(
     get, path = "/metrics", operation_id = "metrics", tag = "operations",
     responses((status = 200, description = "Prometheus text exposition format 0.0.4",
-               body = String, content_type = "text/plain; version=0.0.4"))
+               body = String, content_type = "text/plain; version=0.0.4; charset=utf-8"))
 )]
 pub async fn metrics(State(state): State<AppState>) -> Result<impl IntoResponse, ApiError> {
     let db = state.service.db();
@@ -36,7 +36,7 @@ pub async fn metrics(State(state): State<AppState>) -> Result<impl IntoResponse,
             header::CONTENT_TYPE,
             "text/plain; version=0.0.4; charset=utf-8",
         )],
-        state.metrics.render(&trials),
+        state.metrics.render(&trials, state.service.engine_calls()),
     ))
 }
 

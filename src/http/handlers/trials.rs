@@ -28,7 +28,9 @@ use super::super::{AppState, convert, paging};
     params(("study_id" = i64, Path, description = "Study id")),
     request_body = AskRequest,
     responses(
-        (status = 200, description = "The trials to evaluate, all pending", body = AskResponse),
+        (status = 200, description = "The trials to evaluate, all pending", body = AskResponse,
+         headers(("Server-Timing" = String, description = "`engine;dur=<ms>`: the engine's \
+         share of the time; absent when no engine ran (a resumed ask)"))),
         (status = 409, description = "The budget does not allow that many trials \
          (budget-exhausted), the study holds the most trials a study may, 1000 (study-full), or \
          it was stored with settings beyond this server's bounds (settings-out-of-bounds)",
