@@ -389,6 +389,35 @@ async fn predict_before_any_observation_is_a_conflict(backend: Backend) {
     server.stop().await;
 }
 
+/// A refused import or predict lists every value at fault, not the first only.
+#[tokio::test]
+async fn every_bad_value_of_a_point_is_listed() {
+    let server = TestServer::start().await;
+    let study = server
+        .create_study(json!({"name": "two", "parameters": [
+            {"name": "x", "low": 0, "high": 1}, {"name": "y", "low": 0, "high": 1}]}))
+        .await;
+    let import = format!("/v1/studies/{}/trials", study.id);
+    let body =
+        json!({"parameters": {"x": 2.0, "y": -1.0}, "outcome": {"kind": "quality", "value": 1.0}});
+    let p = problem(server.post(&import, &body).await, 422).await;
+    let pointers: Vec<&str> = p.errors.iter().map(|e| e.pointer.as_str()).collect();
+    assert_eq!(pointers, ["/parameters/x", "/parameters/y"], "{p:?}");
+    let good =
+        json!({"parameters": {"x": 0.2, "y": 0.3}, "outcome": {"kind": "quality", "value": 1.0}});
+    let _: Value = ok(server.post(&import, &good).await, 201).await;
+    let points = json!({"points": [{"x": 2.0, "y": 0.5}, {"x": 0.5, "y": 0.5}, {"x": 0.5, "y": -1.0}, {"x": 0.5}]});
+    let predict = format!("/v1/studies/{}/predict", study.id);
+    let p = problem(server.post(&predict, &points).await, 422).await;
+    let pointers: Vec<&str> = p.errors.iter().map(|e| e.pointer.as_str()).collect();
+    assert_eq!(
+        pointers,
+        ["/points/0/x", "/points/2/y", "/points/3/y"],
+        "{p:?}"
+    );
+    server.stop().await;
+}
+
 on_both_backends!(a_study_asked_for_before_it_exists_is_served_once_created, #[tokio::test]);
 
 /// Asking, or reading the best of, a study id before it exists answers 404, and does not keep

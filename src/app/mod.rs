@@ -469,7 +469,8 @@ impl StudyService {
         outcome: Outcome,
     ) -> Result<(StudyRecord, TrialView), AppError> {
         let study = self.study(id).await?;
-        let point = unit_point(&study.space, parameters, "/parameters")?;
+        let point =
+            unit_point(&study.space, parameters, "/parameters").map_err(AppError::Invalid)?;
         let outcome = checked(outcome, "/outcome")?;
         let slot = self.engines.slot(id);
         let mut slot = slot.lock().await;
@@ -589,11 +590,18 @@ impl StudyService {
         let mut slot = slot.lock().await;
         let lock = self.db.lock_study(id).await?;
         let study = slot.study(&self.db, id).await?;
-        let units = points
-            .iter()
-            .enumerate()
-            .map(|(i, p)| unit_point(&study.space, p, &format!("/points/{i}")))
-            .collect::<Result<Vec<_>, _>>()?;
+        // Every point's violations, not the first point's only.
+        let mut units = Vec::with_capacity(points.len());
+        let mut violations = Vec::new();
+        for (i, p) in points.iter().enumerate() {
+            match unit_point(&study.space, p, &format!("/points/{i}")) {
+                Ok(unit) => units.push(unit),
+                Err(errors) => violations.extend(errors),
+            }
+        }
+        if !violations.is_empty() {
+            return Err(AppError::Invalid(violations));
+        }
         let data = slot.data(&self.db, &study).await?;
         if data.observations.is_empty() {
             return Err(AppError::NoObservations(id));
@@ -672,14 +680,12 @@ fn unit_point(
     space: &Space,
     assignment: &BTreeMap<String, f64>,
     pointer: &str,
-) -> Result<Vec<f64>, AppError> {
+) -> Result<Vec<f64>, Vec<Violation>> {
     space.unit_point(assignment).map_err(|violations| {
-        AppError::Invalid(
-            violations
-                .into_iter()
-                .map(|v| Violation::new(format!("{pointer}{}", v.pointer), v.detail))
-                .collect(),
-        )
+        violations
+            .into_iter()
+            .map(|v| Violation::new(format!("{pointer}{}", v.pointer), v.detail))
+            .collect()
     })
 }
 

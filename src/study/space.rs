@@ -14,6 +14,27 @@ pub struct Parameter {
     pub high: f64,
 }
 
+impl Parameter {
+    /// A value in user units in the unit interval, (v - low) / (high - low), checking that it
+    /// is finite and inside the bounds.
+    fn to_unit(&self, v: f64) -> Result<f64, SpaceError> {
+        if !v.is_finite() {
+            return Err(SpaceError::NotFinite {
+                name: self.name.clone(),
+            });
+        }
+        if v < self.low || v > self.high {
+            return Err(SpaceError::OutOfBounds {
+                name: self.name.clone(),
+                value: v,
+                low: self.low,
+                high: self.high,
+            });
+        }
+        Ok((v - self.low) / (self.high - self.low))
+    }
+}
+
 /// Why a space or a point does not fit.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SpaceError {
@@ -140,13 +161,18 @@ impl Space {
         if !errors.is_empty() {
             return Err(errors);
         }
-        self.to_unit(&values).map_err(|e| {
-            let pointer = match &e {
-                SpaceError::OutOfBounds { name, .. } | SpaceError::NotFinite { name } => at(name),
-                _ => String::new(),
-            };
-            vec![Violation::new(pointer, e.to_string())]
-        })
+        let mut unit = Vec::with_capacity(self.dims());
+        for (p, v) in self.parameters.iter().zip(values) {
+            match p.to_unit(v) {
+                Ok(u) => unit.push(u),
+                Err(e) => errors.push(Violation::new(at(&p.name), e.to_string())),
+            }
+        }
+        if errors.is_empty() {
+            Ok(unit)
+        } else {
+            Err(errors)
+        }
     }
 
     /// A unit-cube point in the user's units, by parameter name.
@@ -172,22 +198,7 @@ impl Space {
         self.parameters
             .iter()
             .zip(point)
-            .map(|(p, &v)| {
-                if !v.is_finite() {
-                    return Err(SpaceError::NotFinite {
-                        name: p.name.clone(),
-                    });
-                }
-                if v < p.low || v > p.high {
-                    return Err(SpaceError::OutOfBounds {
-                        name: p.name.clone(),
-                        value: v,
-                        low: p.low,
-                        high: p.high,
-                    });
-                }
-                Ok((v - p.low) / (p.high - p.low))
-            })
+            .map(|(p, &v)| p.to_unit(v))
             .collect()
     }
 
