@@ -108,8 +108,12 @@ async fn bad_requests_get_problem_bodies_and_change_nothing(backend: Backend) {
         case(
             "nested past the bound",
             "POST",
-            ask.clone(),
-            &format!("{{\"client_id\": {}1{}}}", "[".repeat(200), "]".repeat(200)),
+            s.clone(),
+            &format!(
+                r#"{{"name": "a", "parameters": [{{"name": "x", "low": 0, "high": 1}}], "metadata": {{"a": {}1{}}}}}"#,
+                "[".repeat(200),
+                "]".repeat(200)
+            ),
         )
         .expect(422, "invalid-request"),
         case("no content type", "POST", ask.clone(), "{}")

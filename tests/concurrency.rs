@@ -223,11 +223,14 @@ async fn asks_on_more_studies_than_the_pool_has_connections_all_answer(backend: 
 /// Asks on more studies at once than a server runs engine calls: at most
 /// `MAX_RUNNING_ENGINE_CALLS` run at a time (each holds its study's model in memory, so
 /// unbounded concurrent calls on many studies could exhaust it), the others wait their turn,
-/// and every ask is answered. The metrics show both counts.
+/// and every ask is answered; asks whose clients gave up while they waited are not counted as
+/// waiting any more. The metrics show both counts.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn engine_calls_beyond_the_cap_wait_their_turn() {
     use ubo::app::MAX_RUNNING_ENGINE_CALLS;
-    let studies = MAX_RUNNING_ENGINE_CALLS + 4;
+    let patient = MAX_RUNNING_ENGINE_CALLS + 4;
+    let impatient = 4;
+    let studies = patient + impatient;
     let server = Arc::new(TestServer::start().await);
     let mut ids = Vec::new();
     for i in 0..studies {
@@ -254,7 +257,8 @@ async fn engine_calls_beyond_the_cap_wait_their_turn() {
         }
         ids.push(study.id);
     }
-    let asks: Vec<_> = ids
+    let (patient_ids, impatient_ids) = ids.split_at(patient);
+    let asks: Vec<_> = patient_ids
         .iter()
         .map(|&id| {
             let server = server.clone();
@@ -273,6 +277,14 @@ async fn engine_calls_beyond_the_cap_wait_their_turn() {
             .parse()
             .unwrap()
     };
+    // Once every permit is taken, four more asks whose clients give up after 300 ms.
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let hasty =
+        ubo_client::Client::with_timeout(server.client.base(), Duration::from_millis(300)).unwrap();
+    for &id in impatient_ids {
+        let hasty = hasty.clone();
+        tokio::spawn(async move { hasty.ask(id, &Default::default()).await });
+    }
     let (mut most_running, mut most_waiting) = (0, 0);
     while !asks.iter().all(|a| a.is_finished()) {
         let text = server.client.metrics().await.unwrap();

@@ -353,7 +353,7 @@ async fn a_study_held_elsewhere_costs_the_other_studies_nothing() {
         let mut watcher = sqlx::PgConnection::connect(&db).await.unwrap();
         let n: i64 = sqlx::query_scalar(
             "SELECT count(*) FROM pg_stat_activity WHERE application_name = 'ubo' \
-             AND state = 'active' AND query LIKE '%advisory_xact_lock%'",
+             AND state <> 'idle'",
         )
         .fetch_one(&mut watcher)
         .await
@@ -368,7 +368,10 @@ async fn a_study_held_elsewhere_costs_the_other_studies_nothing() {
         tokio::time::sleep(Duration::from_millis(100)).await;
         still_waiting = waiting().await;
     }
-    assert_eq!(still_waiting, 0, "connections still waiting for the lock");
+    assert_eq!(
+        still_waiting, 0,
+        "connections still busy for asks that were given up"
+    );
     let patient = Client::with_timeout(server.client.base(), Duration::from_secs(10)).unwrap();
     let asked = patient
         .ask(other.id, &AskRequest::default())
@@ -403,4 +406,50 @@ async fn a_study_held_elsewhere_costs_the_other_studies_nothing() {
     let refused = import.await.unwrap().unwrap_err();
     assert_eq!(refused.status(), Some(404), "{refused}");
     assert_eq!(refused.kind(), Some("study-not-found"));
+}
+
+/// An ask expires its study's lapsed leases before it reads the pending trials, even when
+/// another statement holds such a trial's row at that moment (another replica expiring it,
+/// say): the ask waits for it rather than skipping it, and so does not hand the lapsed trial
+/// back to its client as still held, nor count it against the budget.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_ask_waits_for_a_lapsed_lease_that_another_statement_holds() {
+    use sqlx::Connection;
+    if !Backend::Postgres.available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let db = Backend::Postgres.fresh_db(dir.path()).await;
+    let server = Binary::start(&db, &[]).await;
+    let study: ubo::wire::Study = server
+        .post(
+            "/v1/studies",
+            json!({"name": "lapsed", "parameters": [{"name": "x", "low": 0, "high": 1}],
+                   "initial_design": 5, "budget": 2, "lease_seconds": 1}),
+        )
+        .await;
+    let robot = AskRequest {
+        client_id: Some("robot".into()),
+        ..AskRequest::default()
+    };
+    let first = server.client.ask(study.id, &robot).await.unwrap().trials;
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let mut holder = sqlx::PgConnection::connect(&db).await.unwrap();
+    sqlx::query("BEGIN").execute(&mut holder).await.unwrap();
+    sqlx::query("SELECT id FROM trials WHERE id = $1 FOR UPDATE")
+        .bind(first[0].id)
+        .execute(&mut holder)
+        .await
+        .unwrap();
+    let ask = tokio::spawn({
+        let client = server.client.clone();
+        async move { client.ask(study.id, &robot).await }
+    });
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    sqlx::query("COMMIT").execute(&mut holder).await.unwrap();
+    let again = ask.await.unwrap().expect("the second ask");
+    assert!(!again.resumed, "the lapsed trial was handed back as held");
+    assert_ne!(again.trials[0].id, first[0].id);
+    let first_now = server.client.trial(study.id, first[0].id).await.unwrap();
+    assert_eq!(first_now.state, TrialState::Expired);
 }

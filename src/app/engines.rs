@@ -65,9 +65,17 @@ impl Default for EngineCalls {
 impl EngineCalls {
     /// A permit to run one call, waited for until `by`; none when `by` came first.
     async fn permit(&self, by: Instant) -> Option<tokio::sync::OwnedSemaphorePermit> {
+        // Counted as waiting until the wait ends, however it ends (a request dropped while it
+        // waits, too).
+        struct Waiting<'a>(&'a AtomicUsize);
+        impl Drop for Waiting<'_> {
+            fn drop(&mut self) {
+                self.0.fetch_sub(1, Ordering::Relaxed);
+            }
+        }
         self.waiting.fetch_add(1, Ordering::Relaxed);
+        let _waiting = Waiting(&self.waiting);
         let permit = tokio::time::timeout_at(by.into(), self.permits.clone().acquire_owned()).await;
-        self.waiting.fetch_sub(1, Ordering::Relaxed);
         Some(
             permit
                 .ok()?

@@ -1,5 +1,6 @@
 //! Why an operation of the application service failed.
 
+use super::engines::MAX_RUNNING_ENGINE_CALLS;
 use crate::storage::StorageError;
 use crate::study::counts::BudgetExhausted;
 use crate::study::engine::EngineError;
@@ -113,8 +114,10 @@ fn engine_timeout_detail(
     if by_request && allowed.is_zero() {
         return format!(
             "study {study_id}'s engine became free only when this request's --request-timeout \
-             had (all but) run out (other calls on the study ran first), so its engine call did \
-             not run and nothing was stored: send the request again"
+             had (all but) run out (other calls ran first: on this study, or the server's \
+             engine calls on other studies, of which it runs at most {MAX_RUNNING_ENGINE_CALLS} \
+             at once), so its engine call did not run and nothing was stored: send the request \
+             again"
         );
     }
     let by = if by_request {

@@ -59,7 +59,7 @@ fn check_json_content_type(request: &Request) -> Result<(), ApiError> {
 }
 
 /// The deepest nesting of arrays and objects a request body may have (serde_json's recursion
-/// limit).
+/// limit, which its typed pass enforces; the well-formedness pass has no limit of its own).
 pub const MAX_NESTING: usize = 128;
 
 /// Parses a JSON document into `T`, naming the field at fault. Every request body of this API
@@ -84,18 +84,7 @@ pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
             "the request body must be a JSON object ({...})",
         ));
     }
-    serde_json::from_slice::<IgnoredAny>(bytes).map_err(|e| {
-        // Well-formed, but nested deeper than serde_json reads (128 levels): a bound, not
-        // broken JSON.
-        if e.to_string().starts_with("recursion limit exceeded") {
-            ApiError::invalid(
-                "",
-                format!("the document nests arrays and objects deeper than {MAX_NESTING} levels, the most this API reads"),
-            )
-        } else {
-            malformed(&e)
-        }
-    })?;
+    serde_json::from_slice::<IgnoredAny>(bytes).map_err(|e| malformed(&e))?;
     let mut deserializer = serde_json::Deserializer::from_slice(bytes);
     serde_path_to_error::deserialize(&mut deserializer).map_err(|e| {
         let pointer = json_pointer(e.path());
@@ -124,6 +113,14 @@ fn json_error(pointer: &str, error: &serde_json::Error) -> ApiError {
         Category::Syntax if message.starts_with("number out of range") => ApiError::invalid(
             pointer,
             format!("number{at} is not finite (out of the range of a 64-bit float): {error}"),
+        ),
+        // Well-formed, but nested deeper than the typed pass reads: a bound, not broken JSON.
+        Category::Syntax if message.starts_with("recursion limit exceeded") => ApiError::invalid(
+            pointer,
+            format!(
+                "{field}arrays and objects nested deeper than {MAX_NESTING} levels, the most this \
+                 API reads"
+            ),
         ),
         // In a well-formed document, what serde_json says when a field that takes one of a
         // fixed list of strings gets a number, a boolean, null or an array.

@@ -154,7 +154,8 @@ fn add_problems(operation: &mut Operation, route: &Route) {
     }
     statuses.push((
         "413",
-        "Request body too large (any route: the limit is checked before routing)",
+        "Request body too large (any route: a Content-Length beyond the limit is refused \
+         before routing)",
     ));
     if operation.request_body.is_some() {
         statuses.push((

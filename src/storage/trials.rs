@@ -8,6 +8,12 @@ use crate::study::trial::{Id, TrialOrigin, TrialState};
 use super::studies::SAVE_CHAIN;
 use super::{Db, Result, StorageError, StudyLock, points, to_json, unsigned, with_backend};
 
+/// How long [`Db::expire_leases`] for one study waits for lapsed leases that other
+/// statements hold, and how often it looks again (first after 1 ms, each wait twice the last).
+const EXPIRY_WAIT: std::time::Duration = std::time::Duration::from_secs(2);
+const EXPIRY_RETRY_FIRST: std::time::Duration = std::time::Duration::from_millis(1);
+const EXPIRY_RETRY_MAX: std::time::Duration = std::time::Duration::from_millis(20);
+
 /// A stored trial. `point` is in the unit cube.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrialRecord {
@@ -323,13 +329,15 @@ impl Db {
     /// trial order, skipping rows another statement holds (on PostgreSQL: `FOR UPDATE SKIP
     /// LOCKED`; SQLite has one writer): a statement then waits only for the study's row (each
     /// trial's state change bumps its study's version), never for a trial while holding a
-    /// study, so expiries running at once on several servers, asks and tells cannot deadlock
-    /// (one statement over all studies, or rows locked in another statement's order, did). A
-    /// trial skipped here is being expired, or told, by the statement that holds it.
+    /// study, so expiries running at once on several servers, asks, tells, heartbeats and
+    /// deletes cannot deadlock (one statement over all studies, or rows locked in another
+    /// statement's order, did). A skipped row is held by another short statement (an expiry,
+    /// a tell, a heartbeat, a delete); for one study the call waits until it is gone, so that
+    /// once it returns no pending trial of the study has a lapsed lease (an ask reads the
+    /// pending trials and the budget right after it). The sweep over all studies does not wait.
     pub async fn expire_leases(&self, study_id: Option<Id>) -> Result<u64> {
-        let studies = match study_id {
-            Some(id) => vec![id],
-            None => with_backend!(self, |pools, d| {
+        let Some(id) = study_id else {
+            let studies: Vec<Id> = with_backend!(self, |pools, d| {
                 sqlx::query_scalar(concat!(
                     "SELECT DISTINCT study_id FROM trials
                      WHERE state = 'pending' AND lease_expires_at <= ",
@@ -338,28 +346,64 @@ impl Db {
                 ))
                 .fetch_all(&pools.read)
                 .await?
-            }),
-        };
-        let mut expired = 0;
-        for id in studies {
-            expired += with_backend!(self, |pools, d| {
-                sqlx::query(concat!(
-                    "UPDATE trials SET state = 'expired', finished_at = lease_expires_at
-                     WHERE state = 'pending' AND id IN (
-                         SELECT id FROM trials
-                         WHERE study_id = $1 AND state = 'pending' AND lease_expires_at <= ",
-                    d::now!(),
-                    " ORDER BY id",
-                    d::lock_skipping_locked!(),
-                    ")"
-                ))
-                .bind(id)
-                .execute(&pools.write)
-                .await?
-                .rows_affected()
             });
+            let mut expired = 0;
+            for id in studies {
+                expired += self.expire_study_leases(id).await?;
+            }
+            return Ok(expired);
+        };
+        let mut expired = self.expire_study_leases(id).await?;
+        let mut retry = EXPIRY_RETRY_FIRST;
+        let give_up = std::time::Instant::now() + EXPIRY_WAIT;
+        while self.lapsed_leases(id).await? {
+            if std::time::Instant::now() >= give_up {
+                tracing::warn!(
+                    study = id,
+                    "a lapsed lease stayed held past {EXPIRY_WAIT:?}"
+                );
+                break;
+            }
+            tokio::time::sleep(retry).await;
+            retry = (retry * 2).min(EXPIRY_RETRY_MAX);
+            expired += self.expire_study_leases(id).await?;
         }
         Ok(expired)
+    }
+
+    /// One pass of [`Self::expire_leases`] over the study `id`: the rows it could lock.
+    async fn expire_study_leases(&self, id: Id) -> Result<u64> {
+        Ok(with_backend!(self, |pools, d| {
+            sqlx::query(concat!(
+                "UPDATE trials SET state = 'expired', finished_at = lease_expires_at
+                 WHERE state = 'pending' AND id IN (
+                     SELECT id FROM trials
+                     WHERE study_id = $1 AND state = 'pending' AND lease_expires_at <= ",
+                d::now!(),
+                " ORDER BY id",
+                d::lock_skipping_locked!(),
+                ")"
+            ))
+            .bind(id)
+            .execute(&pools.write)
+            .await?
+            .rows_affected()
+        }))
+    }
+
+    /// Whether the study `id` has a pending trial whose lease ran out (as committed).
+    async fn lapsed_leases(&self, id: Id) -> Result<bool> {
+        Ok(with_backend!(self, |pools, d| {
+            sqlx::query_scalar::<_, bool>(concat!(
+                "SELECT EXISTS (SELECT 1 FROM trials
+                 WHERE study_id = $1 AND state = 'pending' AND lease_expires_at <= ",
+                d::now!(),
+                ")"
+            ))
+            .bind(id)
+            .fetch_one(&pools.read)
+            .await?
+        }))
     }
 
     /// The trial `trial_id` of study `study_id`, if it exists.

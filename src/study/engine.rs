@@ -992,8 +992,9 @@ fn in_batches<T>(
 
 /// Mean and standard deviation of the outputs. A data set whose spread is within the rounding
 /// of its own values (64 ulps of its largest |y|), or not a normal float, is constant and keeps
-/// scale 1. The floor is relative, so that qualities told in any unit are modelled alike
-/// (an absolute floor of 1e-12 made qualities of size 1e-13 a constant).
+/// scale 1. The floor is relative, so that qualities told in any unit are standardised alike
+/// (an absolute floor of 1e-12 made qualities of size 1e-13 a constant). The observation noise
+/// is the study's own setting, in the qualities' units: it must follow them.
 fn standardise(y: &[f64]) -> Standardisation {
     let n = y.len() as f64;
     let mean = y.iter().sum::<f64>() / n;
