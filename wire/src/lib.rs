@@ -66,13 +66,13 @@ pub enum PenaltyScale {
 #[serde(deny_unknown_fields)]
 pub struct CollisionPenalty {
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(value_type = bool)]
+    #[schema(value_type = Option<bool>)]
     pub enabled: Option<bool>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(value_type = f64)]
+    #[schema(value_type = Option<f64>)]
     pub lambda: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(value_type = PenaltyScale)]
+    #[schema(value_type = Option<PenaltyScale>)]
     pub scale: Option<PenaltyScale>,
 }
 
@@ -118,7 +118,7 @@ pub struct StudyCreate {
     /// 1 to 16 parameters; point coordinates follow this order.
     pub parameters: Vec<ParameterSpec>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(value_type = Strategy)]
+    #[schema(value_type = Option<Strategy>)]
     pub strategy: Option<Strategy>,
     /// Default (paper) 0.03 for every parameter.
     #[serde(default, skip_serializing_if = "Option::is_none")]
