@@ -528,16 +528,11 @@ async fn the_list_shows_each_study_with_its_counts_and_incumbents() {
     .await;
 }
 
-/// Parameter names are the client's: ones that mean something to JavaScript objects are
-/// coordinates like any other (the slice once held `__proto__` as the prototype, and its
-/// predictions were refused for a missing parameter).
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn parameters_named_like_object_properties_are_drawn() {
+/// Runs [`run_study_on`] over `names` and checks that the study page draws its model slice.
+async fn the_slice_is_drawn(names: &[&str]) {
     with_browser(|driver| async move {
         let Served { server, _dir } = serve(&[]).await;
-        // The slice draws dx and dy and holds the others: `__proto__` is held.
-        let names = ["dx", "dy", "__proto__", "constructor"];
-        let study = run_study_on(&server.client, "js-names", &names).await;
+        let study = run_study_on(&server.client, "slice", names).await;
         let browser = driver.session().await;
         open_study_page(&browser, &server, study.id).await;
         let colours = browser.execute(CANVAS_COLOURS, vec![]).await.unwrap();
@@ -550,28 +545,24 @@ async fn parameters_named_like_object_properties_are_drawn() {
     .await;
 }
 
+/// Parameter names are the client's: ones that mean something to JavaScript objects are
+/// coordinates like any other (the slice once held `__proto__` as the prototype, and its
+/// predictions were refused for a missing parameter). The slice draws dx and dy and holds the
+/// others: `__proto__` is held.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn parameters_named_like_object_properties_are_drawn() {
+    the_slice_is_drawn(&["dx", "dy", "__proto__", "constructor"]).await;
+}
+
 /// Sixteen parameters with names at their 128-character bound: a slice's 1024 predictions
 /// take over 2 MB as JSON, so the page splits them by the body limit as well as by the point
 /// bound (1000 points in one request were refused as too large, and the slice showed an error).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_slice_of_sixteen_long_named_parameters_is_drawn() {
-    with_browser(|driver| async move {
-        let Served { server, _dir } = serve(&[]).await;
-        let names: Vec<String> = (0..16)
-            .map(|i| format!("{i:02}{}", "n".repeat(126)))
-            .collect();
-        let names: Vec<&str> = names.iter().map(String::as_str).collect();
-        let study = run_study_on(&server.client, "long names", &names).await;
-        let browser = driver.session().await;
-        open_study_page(&browser, &server, study.id).await;
-        let colours = browser.execute(CANVAS_COLOURS, vec![]).await.unwrap();
-        assert!(
-            colours.as_u64().unwrap() > 50,
-            "{colours} colours on the slice"
-        );
-        finish(browser, None).await;
-    })
-    .await;
+    let names: Vec<String> = (0..16)
+        .map(|i| format!("{i:02}{}", "n".repeat(126)))
+        .collect();
+    the_slice_is_drawn(&names.iter().map(String::as_str).collect::<Vec<_>>()).await;
 }
 
 /// A study whose model cannot answer in time (its first fit runs past the server's engine
