@@ -433,7 +433,7 @@ async fn an_ask_waits_for_a_lapsed_lease_that_another_statement_holds() {
         ..AskRequest::default()
     };
     let first = server.client.ask(study.id, &robot).await.unwrap().trials;
-    tokio::time::sleep(Duration::from_millis(1500)).await;
+    // Held from before its lease runs out, so that the server's sweeper cannot expire it first.
     let mut holder = sqlx::PgConnection::connect(&db).await.unwrap();
     sqlx::query("BEGIN").execute(&mut holder).await.unwrap();
     sqlx::query("SELECT id FROM trials WHERE id = $1 FOR UPDATE")
@@ -441,11 +441,16 @@ async fn an_ask_waits_for_a_lapsed_lease_that_another_statement_holds() {
         .execute(&mut holder)
         .await
         .unwrap();
+    tokio::time::sleep(Duration::from_millis(1500)).await;
     let ask = tokio::spawn({
         let client = server.client.clone();
         async move { client.ask(study.id, &robot).await }
     });
     tokio::time::sleep(Duration::from_millis(300)).await;
+    assert!(
+        !ask.is_finished(),
+        "the ask did not wait for the held trial"
+    );
     sqlx::query("COMMIT").execute(&mut holder).await.unwrap();
     let again = ask.await.unwrap().expect("the second ask");
     assert!(!again.resumed, "the lapsed trial was handed back as held");

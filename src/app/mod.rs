@@ -284,7 +284,8 @@ impl StudyService {
     }
 
     /// One page of studies in creation order, and the number of all studies (leases that ran
-    /// out counted as expired, as for one study).
+    /// out counted as expired, but for those another statement is expiring or telling at that
+    /// moment: the list does not wait for them, as one study's calls do).
     pub async fn studies(
         &self,
         limit: u32,

@@ -58,9 +58,9 @@ fn check_json_content_type(request: &Request) -> Result<(), ApiError> {
     }
 }
 
-/// The deepest nesting of arrays and objects a request body may have (serde_json's recursion
-/// limit, which its typed pass enforces; the well-formedness pass has no limit of its own).
-pub const MAX_NESTING: usize = 128;
+/// The deepest nesting of arrays and objects a request body may have: serde_json's typed pass
+/// refuses a 128th level (its recursion limit); the well-formedness pass has no limit.
+pub const MAX_NESTING: usize = 127;
 
 /// Parses a JSON document into `T`, naming the field at fault. Every request body of this API
 /// is a JSON object: anything else (an array, which serde would read as a struct's fields in
@@ -68,9 +68,10 @@ pub const MAX_NESTING: usize = 128;
 ///
 /// The document is checked to be well-formed JSON first (a pass that allocates nothing), so
 /// that a 400 means the JSON itself is broken and a 422 that a value in it is wrong. serde_json
-/// reports two kinds of wrong value as syntax errors, which the typed pass turns into 422s: a
-/// number, boolean or array where one of a fixed list of strings goes ("expected value", which
-/// well-formed JSON cannot otherwise cause), and a number beyond the range of a 64-bit float.
+/// reports three kinds of well-formed input as syntax errors, which the typed pass turns into
+/// 422s: a number, boolean or array where one of a fixed list of strings goes ("expected
+/// value", which well-formed JSON cannot otherwise cause), a number beyond the range of a
+/// 64-bit float, and nesting beyond [`MAX_NESTING`].
 pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
     let first = bytes.iter().find(|b| !b.is_ascii_whitespace());
     if first != Some(&b'{') {

@@ -8,8 +8,8 @@ use crate::study::trial::{Id, TrialOrigin, TrialState};
 use super::studies::SAVE_CHAIN;
 use super::{Db, Result, StorageError, StudyLock, points, to_json, unsigned, with_backend};
 
-/// How long [`Db::expire_leases`] for one study waits for lapsed leases that other
-/// statements hold, and how often it looks again (first after 1 ms, each wait twice the last).
+// How long [`Db::expire_leases`] for one study waits for lapsed leases that other statements
+// hold, and how often it looks again (first after 1 ms, each wait twice the last, at most 20).
 const EXPIRY_WAIT: std::time::Duration = std::time::Duration::from_secs(2);
 const EXPIRY_RETRY_FIRST: std::time::Duration = std::time::Duration::from_millis(1);
 const EXPIRY_RETRY_MAX: std::time::Duration = std::time::Duration::from_millis(20);
@@ -331,10 +331,12 @@ impl Db {
     /// trial's state change bumps its study's version), never for a trial while holding a
     /// study, so expiries running at once on several servers, asks, tells, heartbeats and
     /// deletes cannot deadlock (one statement over all studies, or rows locked in another
-    /// statement's order, did). A skipped row is held by another short statement (an expiry,
-    /// a tell, a heartbeat, a delete); for one study the call waits until it is gone, so that
-    /// once it returns no pending trial of the study has a lapsed lease (an ask reads the
-    /// pending trials and the budget right after it). The sweep over all studies does not wait.
+    /// statement's order, did). A skipped row is held briefly by another expiry, a tell, a
+    /// heartbeat or a delete's transaction; for one study the call looks again until none is
+    /// left, so that once it returns no pending trial of the study has a lapsed lease (an ask
+    /// reads the pending trials and the budget right after it; reads of one study call it too),
+    /// unless a row stays held past [`EXPIRY_WAIT`] (2 s, logged: the ask then goes on with
+    /// the trial as pending). The sweep over all studies, and the study list, do not wait.
     pub async fn expire_leases(&self, study_id: Option<Id>) -> Result<u64> {
         let Some(id) = study_id else {
             let studies: Vec<Id> = with_backend!(self, |pools, d| {
