@@ -104,7 +104,6 @@ impl Modify for ProblemResponses {
                     "No such study"
                 },
             };
-            let guarded = route.guarded;
             let operations = [
                 &mut item.get,
                 &mut item.post,
@@ -113,7 +112,7 @@ impl Modify for ProblemResponses {
             ];
             for operation in operations.into_iter().flatten() {
                 add_problems(operation, &route);
-                if guarded {
+                if route.guarded {
                     operation.security = Some(vec![SecurityRequirement::new(
                         "bearer",
                         Vec::<String>::new(),

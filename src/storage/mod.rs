@@ -281,6 +281,27 @@ impl Db {
     }
 }
 
+/// The pauses between tries for something another statement or server holds (a study's
+/// advisory lock, a lapsed lease's row): 1 ms first, each twice the last, at most 20 ms.
+pub(crate) struct Backoff {
+    next: std::time::Duration,
+}
+
+impl Backoff {
+    const FIRST: std::time::Duration = std::time::Duration::from_millis(1);
+    const MAX: std::time::Duration = std::time::Duration::from_millis(20);
+
+    pub(crate) fn new() -> Self {
+        Self { next: Self::FIRST }
+    }
+
+    /// Sleeps for the next pause.
+    pub(crate) async fn pause(&mut self) {
+        tokio::time::sleep(self.next).await;
+        self.next = (self.next * 2).min(Self::MAX);
+    }
+}
+
 /// Converts an integer column that the schema keeps non-negative.
 fn unsigned(value: i64, column: &str) -> Result<u64> {
     u64::try_from(value).map_err(|_| StorageError::Corrupt(format!("{column} = {value}")))

@@ -8,7 +8,7 @@ use sqlx::postgres::{PgConnectOptions, PgConnection, PgPool, PgPoolOptions};
 use sqlx::{Postgres, Transaction};
 use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 
-use super::{Durability, Held, Result, StorageError, StudyLock};
+use super::{Backoff, Durability, Held, Result, StorageError, StudyLock};
 use crate::study::Id;
 
 /// Connections one server keeps at most. A study's engine call holds one (its lock's
@@ -53,16 +53,11 @@ impl Pools {
     }
 }
 
-/// How often a server tries again for a study lock another server holds: first after
-/// [`LOCK_RETRY_FIRST`], each wait twice the last, at most [`LOCK_RETRY_MAX`].
-const LOCK_RETRY_FIRST: Duration = Duration::from_millis(1);
-const LOCK_RETRY_MAX: Duration = Duration::from_millis(20);
-
 /// A transaction holding the transaction-level advisory lock of `study_id`: writes to one
 /// study's trials that must not interleave (asks, imports, deletes) run one at a time across
 /// all servers. Taken under one of the server's [`MAX_STUDY_LOCKS`] permits, held as long as
 /// the transaction. Waited for by trying (`pg_try_advisory_xact_lock`) and sleeping between
-/// tries, not by `pg_advisory_xact_lock`: a request dropped while waiting (its client gone,
+/// tries ([`Backoff`]), not by `pg_advisory_xact_lock`: a request dropped while waiting (its client gone,
 /// its time up) then gives its connection back at once, where a waiting statement kept it
 /// until the lock came (each retry of a client that gave up took one more connection, until
 /// the pool was empty and requests on other studies failed).
@@ -74,14 +69,13 @@ pub async fn begin_locked(pools: &Pools, study_id: Id) -> Result<Locked> {
         .await
         .expect("the study locks' semaphore is never closed");
     let mut tx = pools.write.begin().await?;
-    let mut retry = LOCK_RETRY_FIRST;
+    let mut backoff = Backoff::new();
     while !sqlx::query_scalar::<_, bool>("SELECT pg_try_advisory_xact_lock($1)")
         .bind(study_id)
         .fetch_one(&mut *tx)
         .await?
     {
-        tokio::time::sleep(retry).await;
-        retry = (retry * 2).min(LOCK_RETRY_MAX);
+        backoff.pause().await;
     }
     Ok(Locked {
         tx,

@@ -6,13 +6,13 @@ use crate::study::outcome::QualityRange;
 use crate::study::trial::{Id, TrialOrigin, TrialState};
 
 use super::studies::SAVE_CHAIN;
-use super::{Db, Result, StorageError, StudyLock, points, to_json, unsigned, with_backend};
+use super::{
+    Backoff, Db, Result, StorageError, StudyLock, points, to_json, unsigned, with_backend,
+};
 
-// How long [`Db::expire_leases`] for one study waits for lapsed leases that other statements
-// hold, and how often it looks again (first after 1 ms, each wait twice the last, at most 20).
+/// How long [`Db::expire_leases`] for one study looks again (see [`Backoff`]) for lapsed
+/// leases that other statements hold.
 const EXPIRY_WAIT: std::time::Duration = std::time::Duration::from_secs(2);
-const EXPIRY_RETRY_FIRST: std::time::Duration = std::time::Duration::from_millis(1);
-const EXPIRY_RETRY_MAX: std::time::Duration = std::time::Duration::from_millis(20);
 
 /// A stored trial. `point` is in the unit cube.
 #[derive(Debug, Clone, PartialEq)]
@@ -356,7 +356,7 @@ impl Db {
             return Ok(expired);
         };
         let mut expired = self.expire_study_leases(id).await?;
-        let mut retry = EXPIRY_RETRY_FIRST;
+        let mut backoff = Backoff::new();
         let give_up = std::time::Instant::now() + EXPIRY_WAIT;
         while self.lapsed_leases(id).await? {
             if std::time::Instant::now() >= give_up {
@@ -366,8 +366,7 @@ impl Db {
                 );
                 break;
             }
-            tokio::time::sleep(retry).await;
-            retry = (retry * 2).min(EXPIRY_RETRY_MAX);
+            backoff.pause().await;
             expired += self.expire_study_leases(id).await?;
         }
         Ok(expired)

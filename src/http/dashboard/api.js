@@ -90,7 +90,8 @@ const BODY_LIMIT = 1 << 20;
  */
 export async function predict(studyId, points) {
   const out = [];
-  const longest = Math.max(1, ...points.map((p) => new TextEncoder().encode(JSON.stringify(p)).length));
+  const encoder = new TextEncoder();
+  const longest = Math.max(1, ...points.map((p) => encoder.encode(JSON.stringify(p)).length));
   // The longest point times the count stays within half the limit: room for the envelope.
   const perRequest = Math.max(1, Math.min(MAX_PREDICT_POINTS, Math.floor(BODY_LIMIT / 2 / (longest + 1))));
   for (let i = 0; i < points.length; i += perRequest) {
