@@ -354,8 +354,133 @@ async fn a_second_server_on_a_sqlite_file_is_refused() {
         message.contains("another ubo server is serving"),
         "{message}"
     );
+    // Nor through a symlink to the file (the lock went by the path given: `alias.db.lock`).
+    let alias = dir.path().join("alias.db");
+    std::os::unix::fs::symlink(&db, &alias).unwrap();
+    let mut through_link = Command::new(env!("CARGO_BIN_EXE_ubo"))
+        .args(["serve", "--addr", "127.0.0.1:0", "--db"])
+        .arg(&alias)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut exited = None;
+    for _ in 0..200 {
+        exited = through_link.try_wait().unwrap();
+        if exited.is_some() {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+    if exited.is_none() {
+        through_link.kill().unwrap();
+        panic!("a second server started on the file through a symlink");
+    }
+    let mut message = String::new();
+    std::io::Read::read_to_string(&mut through_link.stderr.take().unwrap(), &mut message).unwrap();
+    assert!(
+        message.contains("another ubo server is serving"),
+        "{message}"
+    );
     let _: Study = first.get(&format!("/v1/studies/{}", s.id)).await;
     first.kill();
     let second = Binary::start(&db, &[]).await;
     let _: Study = second.get(&format!("/v1/studies/{}", s.id)).await;
+}
+
+/// A tmpfs of `size` mounted on `dir`, unmounted when dropped; none where this process may not
+/// mount one (not root, or no `CAP_SYS_ADMIN` in a container).
+struct SmallDisk(std::path::PathBuf);
+
+impl SmallDisk {
+    fn mount(dir: &Path, size: &str) -> Option<Self> {
+        let done = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(dir)
+            .stderr(std::process::Stdio::null())
+            .status();
+        matches!(done, Ok(s) if s.success()).then(|| Self(dir.to_path_buf()))
+    }
+}
+
+impl Drop for SmallDisk {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.0).status();
+    }
+}
+
+/// On a full disk a tell is either answered as stored and is stored, or answered with an
+/// error: SQLite commits a tell as its statement ends, and the commit's failure must reach the
+/// client (it used to be dropped: five tells answered 200 were pending after a restart). Needs
+/// a tmpfs, so root; skipped elsewhere, with a note.
+#[tokio::test]
+async fn a_tell_that_a_full_disk_cannot_hold_is_not_answered_as_stored() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(disk) = SmallDisk::mount(dir.path(), "2m") else {
+        eprintln!("skipped: cannot mount a tmpfs here (needs root)");
+        return;
+    };
+    let db = dir.path().join("ubo.db");
+    let server = Binary::start(&db, &[]).await;
+    let study: Study = server
+        .post(
+            "/v1/studies",
+            json!({
+                "name": "full",
+                "parameters": [{"name": "x", "low": 0, "high": 1}],
+                "initial_design": 100,
+                "hyperparameters": {"mode": "map"},
+            }),
+        )
+        .await;
+    let asked: AskResponse = server
+        .post(
+            &format!("/v1/studies/{}/ask", study.id),
+            json!({"count": 20}),
+        )
+        .await;
+    let quality = |i: usize| ubo::wire::Outcome::Quality {
+        value: 0.01 * i as f64,
+    };
+    // Each tell sent once: a refused one would otherwise be repeated for half a minute.
+    let once = ubo_client::Client::new(server.client.base())
+        .unwrap()
+        .with_retries(ubo_client::RetryPolicy::NEVER);
+    let tell = |i: usize| once.tell(study.id, asked.trials[i].id, quality(i));
+    for i in 0..3 {
+        tell(i).await.unwrap();
+    }
+    // Fill the disk.
+    let mut filler = std::fs::File::create(dir.path().join("filler")).unwrap();
+    let block = vec![0u8; 64 * 1024];
+    while std::io::Write::write_all(&mut filler, &block).is_ok() {}
+    drop(filler);
+    let mut answered_stored = Vec::new();
+    for i in 3..10 {
+        if tell(i).await.is_ok() {
+            answered_stored.push(i);
+        }
+    }
+    std::fs::remove_file(dir.path().join("filler")).unwrap();
+    server.kill();
+    let again = Binary::start(&db, &[]).await;
+    let stored = answered_stored.len();
+    for i in (0..3).chain(answered_stored) {
+        let trial: Trial = again
+            .get(&format!(
+                "/v1/studies/{}/trials/{}",
+                study.id, asked.trials[i].id
+            ))
+            .await;
+        assert_eq!(
+            trial.state,
+            TrialState::Completed,
+            "tell {i} was answered as stored"
+        );
+    }
+    assert!(
+        stored < 7,
+        "the full disk took every tell: the test tested nothing"
+    );
+    again.kill();
+    drop(disk);
 }

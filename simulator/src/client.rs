@@ -21,7 +21,12 @@ impl Client {
     pub fn new(base: &str) -> Result<Self> {
         Ok(Self {
             runtime: runtime()?,
-            api: ubo_client::Client::from_env(base)?,
+            // Every call that is safe to repeat, as patient as a measurement's tell (about half
+            // a minute): a run outlives a server's restart instead of dying on the ask after it.
+            api: ubo_client::Client::from_env(base)?.with_retries(ubo_client::RetryPolicy {
+                retries: ubo_client::PATIENT_RETRIES,
+                ..ubo_client::RetryPolicy::default()
+            }),
         })
     }
 

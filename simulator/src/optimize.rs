@@ -173,6 +173,11 @@ pub struct Args {
     pub hyperparameters: HyperArg,
     #[command(flatten)]
     pub engine: EngineOptions,
+    /// The client id this run asks with (default: grasp-sim-PID-SEED). The server hands a
+    /// client its unfinished trial again: a run started with the id of one that died takes
+    /// back the trial that one held, instead of waiting for its lease to run out.
+    #[arg(long)]
+    pub client_id: Option<String>,
     /// Output CSV (default: OBJECT-STRATEGY-DIMSd-cp|nocp-seedS.csv).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -197,6 +202,7 @@ impl Args {
             study: None,
             hyperparameters: HyperArg::Mcmc,
             engine: EngineOptions::default(),
+            client_id: None,
             out: None,
             quiet: false,
         }
@@ -339,18 +345,46 @@ fn opt(v: Option<f64>) -> String {
     v.map(|v| format!("{v}")).unwrap_or_default()
 }
 
-/// Writes `rows` as CSV to `path` (through a temporary file, so that a complete file is never
-/// confused with one cut short by a crash).
-pub fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
-    let tmp = path.with_extension("csv.partial");
-    let mut f = std::io::BufWriter::new(
-        std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?,
-    );
-    writeln!(f, "{CSV_HEADER}")?;
-    for r in rows {
+/// A run's CSV, written row by row as the trials are told into `OUT.csv.partial` (each row
+/// flushed, so that a run that dies keeps every row it had), which [`CsvWriter::finish`]
+/// renames to `OUT.csv`: a complete file is never confused with one cut short. A run that
+/// joins a study continues the partial file a run before it left.
+pub struct CsvWriter {
+    path: PathBuf,
+    partial: PathBuf,
+    file: std::io::BufWriter<std::fs::File>,
+}
+
+impl CsvWriter {
+    /// Starts the CSV of `path` with its header, or, with `continued`, goes on with the rows
+    /// of its partial file when there is one.
+    pub fn create(path: &Path, continued: bool) -> Result<Self> {
+        let partial = path.with_extension("csv.partial");
+        let goes_on = continued && partial.exists();
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .write(true)
+            .append(goes_on)
+            .truncate(!goes_on)
+            .open(&partial)
+            .with_context(|| format!("creating {}", partial.display()))?;
+        let mut writer = Self {
+            path: path.to_path_buf(),
+            partial,
+            file: std::io::BufWriter::new(file),
+        };
+        if !goes_on {
+            writeln!(writer.file, "{CSV_HEADER}")?;
+            writer.file.flush()?;
+        }
+        Ok(writer)
+    }
+
+    /// Appends one row.
+    pub fn push(&mut self, r: &Row) -> Result<()> {
         let inc = r.incumbent_offset;
         writeln!(
-            f,
+            self.file,
             "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.iteration,
             r.trial_id,
@@ -370,10 +404,17 @@ pub fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
             opt(r.mc.map(|m| m.mean)),
             opt(r.mc.map(|m| m.std)),
         )?;
+        self.file.flush()?;
+        Ok(())
     }
-    f.into_inner()?.sync_all()?;
-    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
-    Ok(())
+
+    /// Syncs the rows to disk and gives the file its name.
+    pub fn finish(self) -> Result<()> {
+        self.file.into_inner()?.sync_all()?;
+        std::fs::rename(&self.partial, &self.path)
+            .with_context(|| format!("writing {}", self.path.display()))?;
+        Ok(())
+    }
 }
 
 /// A progress bar for one run of `total` trials (hidden when `quiet`).
@@ -545,8 +586,13 @@ pub fn run_on(args: &Args, shared: Option<&Simulator>, bar: &ProgressBar) -> Res
     if !args.quiet {
         bar.set_message(format!("study {sid}"));
     }
-    let client_id = format!("grasp-sim-{}-{}", std::process::id(), args.seed);
+    let client_id = args
+        .client_id
+        .clone()
+        .unwrap_or_else(|| format!("grasp-sim-{}-{}", std::process::id(), args.seed));
 
+    let out = args.out_path();
+    let mut csv = CsvWriter::create(&out, args.study.is_some())?;
     let mut rows = Vec::with_capacity(limit as usize);
     let mut incumbent: Option<Incumbent> = None;
     let mut estimates: HashMap<i64, McEstimate> = HashMap::new();
@@ -591,7 +637,7 @@ pub fn run_on(args: &Args, shared: Option<&Simulator>, bar: &ProgressBar) -> Res
                 .or_insert_with(|| monte_carlo(sim, &i.unit, mc_seed(seed, &i.unit)))
         });
         incumbent = now;
-        rows.push(Row {
+        let row = Row {
             iteration,
             trial_id: trial.id,
             origin: trial.origin,
@@ -602,7 +648,9 @@ pub fn run_on(args: &Args, shared: Option<&Simulator>, bar: &ProgressBar) -> Res
             incumbent_offset: incumbent.as_ref().map(|i| sim.offset_from_unit(&i.unit)),
             incumbent_value: incumbent.as_ref().map(|i| i.value),
             mc,
-        });
+        };
+        csv.push(&row)?;
+        rows.push(row);
         if let (Some(i), Some(m), false) = (&incumbent, mc, args.quiet) {
             bar.set_message(format!(
                 "best trial {} value {:.4}, MC {:.4} +- {:.4}",
@@ -612,8 +660,7 @@ pub fn run_on(args: &Args, shared: Option<&Simulator>, bar: &ProgressBar) -> Res
         bar.inc(1);
     }
 
-    let out = args.out_path();
-    write_csv(&out, &rows)?;
+    csv.finish()?;
     Ok(Summary {
         study_id: sid,
         mc: rows.last().and_then(|r| r.mc),
@@ -626,6 +673,54 @@ pub fn run_on(args: &Args, shared: Option<&Simulator>, bar: &ProgressBar) -> Res
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Each row is on disk once pushed (a run that dies keeps it), and the CSV has its name
+    /// only once finished.
+    #[test]
+    fn the_csv_grows_row_by_row_and_is_named_when_finished() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("run.csv");
+        let partial = dir.path().join("run.csv.partial");
+        let mut csv = CsvWriter::create(&out, false).unwrap();
+        let row = |iteration| Row {
+            iteration,
+            trial_id: i64::from(iteration),
+            origin: TrialOrigin::InitialDesign,
+            offset: Offset::new(1.0, 2.0, 3.0),
+            outcome: "quality",
+            target: Some(0.5),
+            incumbent_trial_id: None,
+            incumbent_offset: None,
+            incumbent_value: None,
+            mc: None,
+        };
+        for iteration in 1..=2 {
+            csv.push(&row(iteration)).unwrap();
+            let text = std::fs::read_to_string(&partial).unwrap();
+            assert_eq!(text.lines().count(), 1 + iteration as usize, "{text}");
+            assert!(!out.exists());
+        }
+        csv.finish().unwrap();
+        assert!(!partial.exists());
+        let text = std::fs::read_to_string(&out).unwrap();
+        assert_eq!(text.lines().next(), Some(CSV_HEADER));
+        assert!(
+            text.lines()
+                .nth(2)
+                .unwrap()
+                .starts_with("2,2,initial_design,1,2,3,quality,0.5,")
+        );
+        // A run that joins the study again after one died goes on with its rows.
+        let mut died = CsvWriter::create(&out, false).unwrap();
+        died.push(&row(1)).unwrap();
+        drop(died);
+        let mut again = CsvWriter::create(&out, true).unwrap();
+        again.push(&row(2)).unwrap();
+        again.finish().unwrap();
+        let text = std::fs::read_to_string(&out).unwrap();
+        assert_eq!(text.lines().count(), 3, "{text}");
+        assert_eq!(text.matches("iteration").count(), 1, "{text}");
+    }
 
     /// The options replace only the settings they name; `--paper` sets the paper's three and
     /// the single options override it.

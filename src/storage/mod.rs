@@ -18,6 +18,10 @@
 //!   (read pending points, fit, store the suggestions and the chain) and every insert of its
 //!   trials run one at a time across all servers, and trial ids of a study commit in order.
 //!
+//! A write outside a transaction (a tell, a heartbeat, a token's creation or revocation, a
+//! study's creation) reads its statement to the end, `fetch_all` then [`returned_row`], never
+//! `fetch_one` or `fetch_optional`: see [`returned_row`].
+//!
 //! Every write that changes a study's trials (triggers on `trials`: a new trial, a state
 //! change) or its chain bumps `studies.version` in the same statement; a server's cached engine
 //! compares it with the version it last read (see `app::engines`). Migrations are embedded:
@@ -302,6 +306,16 @@ impl Backoff {
     }
 }
 
+/// The row a single write statement returned (its `RETURNING` clause), from every row it
+/// gave, which the caller read by running the statement to its end (`fetch_all`). Outside a
+/// transaction SQLite commits a statement as it runs to its end; sqlx's `fetch_one` and
+/// `fetch_optional` stop at the first row and drop what the rest reports, so a commit that
+/// failed (a full disk) went unseen: the write was answered 2xx and lost (a reviewer's
+/// tmpfs: five tells answered 200 that a restart showed pending).
+fn returned_row<T>(rows: Vec<T>) -> Option<T> {
+    rows.into_iter().next()
+}
+
 /// Converts an integer column that the schema keeps non-negative.
 fn unsigned(value: i64, column: &str) -> Result<u64> {
     u64::try_from(value).map_err(|_| StorageError::Corrupt(format!("{column} = {value}")))
@@ -320,7 +334,7 @@ fn to_json<T: serde::Serialize>(value: &T) -> String {
 #[cfg(test)]
 mod golden {
     use crate::math::hyperparameters::Chain;
-    use crate::study::engine::{ChainState, UnfinishedFit};
+    use crate::study::engine::{BurnIn, ChainState, UnfinishedFit};
     use crate::study::{EngineSettings, Strategy};
 
     /// The settings JSON the `studies.settings` column holds for today's defaults. A change to
@@ -337,6 +351,10 @@ mod golden {
     /// The same with a fit on 13 observations that a stop left part-way: each particle's chain
     /// as it was left (a server that does not know `unfinished` reads the complete fit).
     const UNFINISHED: &str = r#"{"observations":12,"particles":[[-1.2039728043259361,0.1,-0.30000000000000004]],"unfinished":{"observations":13,"chains":[{"theta":[0.5,-0.25,2.0],"sweeps_left":40,"stream_position":18446744073709551615}]}}"#;
+
+    /// The same with the last burn-in of the complete fit and of the part-way one (a state
+    /// written before they were kept reads as burnt in on its fit's observations).
+    const BURNT_IN: &str = r#"{"observations":12,"particles":[[-1.2039728043259361,0.1,-0.30000000000000004]],"unfinished":{"observations":13,"chains":[{"theta":[0.5,-0.25,2.0],"sweeps_left":40,"stream_position":18446744073709551615}],"burn_in":{"at":13,"swept_since":0}},"burn_in":{"at":6,"swept_since":6}}"#;
 
     #[test]
     fn a_logged_location_shows_no_password() {
@@ -377,6 +395,7 @@ mod golden {
             observations: 12,
             particles: vec![vec![0.3f64.ln(), 0.1, 0.1 - 0.4]],
             unfinished: None,
+            burn_in: None,
         };
         assert_eq!(super::to_json(&chain), CHAIN);
         let stopped = ChainState {
@@ -387,10 +406,27 @@ mod golden {
                     sweeps_left: 40,
                     stream_position: u64::MAX,
                 }],
+                burn_in: None,
             }),
             ..chain.clone()
         };
         assert_eq!(super::to_json(&stopped), UNFINISHED);
+        let mut burnt_in = stopped.clone();
+        burnt_in.burn_in = Some(BurnIn {
+            at: 6,
+            swept_since: 6,
+        });
+        if let Some(u) = &mut burnt_in.unfinished {
+            u.burn_in = Some(BurnIn {
+                at: 13,
+                swept_since: 0,
+            });
+        }
+        assert_eq!(super::to_json(&burnt_in), BURNT_IN);
+        assert_eq!(
+            super::from_json::<ChainState>(BURNT_IN, "chain").unwrap(),
+            burnt_in
+        );
         assert_eq!(
             super::from_json::<ChainState>(UNFINISHED, "chain").unwrap(),
             stopped

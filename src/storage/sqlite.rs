@@ -1,6 +1,6 @@
 //! The SQLite backend: its pools, migrations and dialect (see the module above).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::str::FromStr;
 use std::time::Duration;
 
@@ -12,8 +12,9 @@ use crate::study::Id;
 
 /// The lock that makes a SQLite file one server's: an exclusive advisory lock (`flock`) on
 /// `<file>.lock`, held while the server runs and released when it stops or dies (the file
-/// stays; a later server locks it again). A study's engine calls are serialised only inside
-/// one process, so two servers on one file would hand out the same trials.
+/// stays; a later server locks it again), beside the file its path resolves to, so that two
+/// paths to one file (a symlink) take one lock. A study's engine calls are serialised only
+/// inside one process, so two servers on one file would hand out the same trials.
 #[derive(Debug)]
 pub struct ServerLock {
     _file: std::fs::File,
@@ -22,9 +23,9 @@ pub struct ServerLock {
 impl ServerLock {
     /// Takes the lock of the database file `path`; `WouldBlock` says which server holds it.
     pub fn take(path: &Path) -> std::io::Result<Self> {
-        let mut name = path.as_os_str().to_owned();
+        let mut name = resolved(path).into_os_string();
         name.push(".lock");
-        let lock_path = std::path::PathBuf::from(name);
+        let lock_path = PathBuf::from(name);
         let file = std::fs::OpenOptions::new()
             .create(true)
             .truncate(false)
@@ -43,6 +44,21 @@ impl ServerLock {
             )),
             Err(std::fs::TryLockError::Error(e)) => Err(e),
         }
+    }
+}
+
+/// `path` with its symlinks resolved: the file's, or, before it exists, its directory's.
+fn resolved(path: &Path) -> PathBuf {
+    if let Ok(file) = std::fs::canonicalize(path) {
+        return file;
+    }
+    let dir = match path.parent() {
+        Some(dir) if !dir.as_os_str().is_empty() => dir,
+        _ => Path::new("."),
+    };
+    match (std::fs::canonicalize(dir), path.file_name()) {
+        (Ok(dir), Some(name)) => dir.join(name),
+        _ => path.to_path_buf(),
     }
 }
 

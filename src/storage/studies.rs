@@ -5,7 +5,9 @@ use crate::study::engine::ChainState;
 use crate::study::trial::{Id, TrialOrigin, TrialState};
 use crate::study::{EngineSettings, Parameter, Space};
 
-use super::{Db, Result, StorageError, StudyLock, from_json, to_json, unsigned, with_backend};
+use super::{
+    Db, Result, StorageError, StudyLock, from_json, returned_row, to_json, unsigned, with_backend,
+};
 
 /// A study to create; its space and settings are already validated.
 #[derive(Debug, Clone)]
@@ -102,7 +104,7 @@ fn add_count(counts: &mut TrialCounts, state: &str, origin: &str, n: i64) -> Res
 impl Db {
     /// Stores a new study and returns it.
     pub async fn create_study(&self, study: &NewStudy) -> Result<StudyRecord> {
-        let id: i64 = with_backend!(self, |pools, d| {
+        let ids: Vec<i64> = with_backend!(self, |pools, d| {
             sqlx::query_scalar(
                 "INSERT INTO studies (name, parameters, settings, budget, lease_seconds, metadata)
                  VALUES ($1, $2, $3, $4, $5, $6) RETURNING id",
@@ -113,9 +115,11 @@ impl Db {
             .bind(study.budget.map(|b| b as i64))
             .bind(i64::from(study.lease_seconds))
             .bind(to_json(&study.metadata))
-            .fetch_one(&pools.write)
+            .fetch_all(&pools.write)
             .await?
         });
+        let id = returned_row(ids)
+            .ok_or_else(|| StorageError::Corrupt("a study insert returned no row".into()))?;
         self.study(id)
             .await?
             .ok_or_else(|| StorageError::Corrupt(format!("study {id} vanished after insert")))

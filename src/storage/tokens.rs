@@ -3,7 +3,7 @@
 use crate::study::Id;
 use crate::tokens::Scope;
 
-use super::{Db, Result, StorageError, with_backend};
+use super::{Db, Result, StorageError, returned_row, with_backend};
 
 /// A stored token.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -47,7 +47,7 @@ macro_rules! token_columns {
 impl Db {
     /// Stores a token's hash under `name` with `scope`.
     pub async fn create_token(&self, name: &str, scope: Scope, hash: &str) -> Result<TokenRecord> {
-        let row: TokenRow = with_backend!(self, |pools, d| {
+        let rows: Vec<TokenRow> = with_backend!(self, |pools, d| {
             sqlx::query_as(concat!(
                 "INSERT INTO tokens (name, scope, hash) VALUES ($1, $2, $3) RETURNING ",
                 token_columns!()
@@ -55,10 +55,12 @@ impl Db {
             .bind(name)
             .bind(scope.as_str())
             .bind(hash)
-            .fetch_one(&pools.write)
+            .fetch_all(&pools.write)
             .await?
         });
-        row.into_record()
+        returned_row(rows)
+            .ok_or_else(|| StorageError::Corrupt("a token insert returned no row".into()))?
+            .into_record()
     }
 
     /// Stores a token's hash unless it is stored already (servers starting together with the
@@ -133,7 +135,7 @@ impl Db {
 
     /// Revokes the token `id`; the token as it is after, or none without such a token.
     pub async fn revoke_token(&self, id: Id) -> Result<Option<TokenRecord>> {
-        let row: Option<TokenRow> = with_backend!(self, |pools, d| {
+        let rows: Vec<TokenRow> = with_backend!(self, |pools, d| {
             sqlx::query_as(concat!(
                 "UPDATE tokens SET revoked_at = COALESCE(revoked_at, ",
                 d::now!(),
@@ -141,9 +143,9 @@ impl Db {
                 token_columns!()
             ))
             .bind(id)
-            .fetch_optional(&pools.write)
+            .fetch_all(&pools.write)
             .await?
         });
-        row.map(TokenRow::into_record).transpose()
+        returned_row(rows).map(TokenRow::into_record).transpose()
     }
 }

@@ -7,7 +7,8 @@ use crate::study::trial::{Id, TrialOrigin, TrialState};
 
 use super::studies::SAVE_CHAIN;
 use super::{
-    Backoff, Db, Result, StorageError, StudyLock, points, to_json, unsigned, with_backend,
+    Backoff, Db, Result, StorageError, StudyLock, points, returned_row, to_json, unsigned,
+    with_backend,
 };
 
 /// How long [`Db::expire_leases`] for one study looks again (see [`Backoff`]) for lapsed
@@ -267,7 +268,7 @@ impl Db {
     /// [`crate::study::lease`]); a finished trial is returned unchanged.
     pub async fn tell(&self, study_id: Id, trial_id: Id, outcome: &Outcome) -> Result<TellResult> {
         let columns = OutcomeColumns::of(outcome);
-        let told: Option<TrialRow> = with_backend!(self, |pools, d| {
+        let told: Vec<TrialRow> = with_backend!(self, |pools, d| {
             sqlx::query_as(concat!(
                 "UPDATE trials SET state = $1, outcome = $2, quality = $3, contacts = $4,
                      reason = $5, finished_at = ",
@@ -283,10 +284,10 @@ impl Db {
             .bind(columns.reason)
             .bind(trial_id)
             .bind(study_id)
-            .fetch_optional(&pools.write)
+            .fetch_all(&pools.write)
             .await?
         });
-        if let Some(row) = told {
+        if let Some(row) = returned_row(told) {
             return Ok(TellResult::Told(row.into_record()?));
         }
         Ok(match self.trial(study_id, trial_id).await? {
@@ -304,7 +305,7 @@ impl Db {
         trial_id: Id,
         lease_seconds: u32,
     ) -> Result<Option<(TrialRecord, bool)>> {
-        let row: Option<TrialRow> = with_backend!(self, |pools, d| {
+        let rows: Vec<TrialRow> = with_backend!(self, |pools, d| {
             sqlx::query_as(concat!(
                 "UPDATE trials SET lease_expires_at = ",
                 d::lease_from_now!("$1"),
@@ -315,10 +316,10 @@ impl Db {
             .bind(i64::from(lease_seconds))
             .bind(trial_id)
             .bind(study_id)
-            .fetch_optional(&pools.write)
+            .fetch_all(&pools.write)
             .await?
         });
-        if let Some(row) = row {
+        if let Some(row) = returned_row(rows) {
             return Ok(Some((row.into_record()?, true)));
         }
         Ok(self.trial(study_id, trial_id).await?.map(|t| (t, false)))

@@ -165,6 +165,10 @@ pub struct ChainState {
     /// (A server that does not know this field sees the last complete fit, or none.)
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub unfinished: Option<UnfinishedFit>,
+    /// The chains' last burn-in (see [`advance_schedule`]; absent in states written before it
+    /// was kept).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub burn_in: Option<BurnIn>,
 }
 
 /// A fit stopped part-way (see [`ChainState::unfinished`]).
@@ -174,9 +178,74 @@ pub struct UnfinishedFit {
     pub observations: usize,
     /// Each particle's chain as the stop left it (state, sweeps left, stream position).
     pub chains: Vec<Chain>,
+    /// The complete fit's [`ChainState::burn_in`] (absent: the last complete fit's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub burn_in: Option<BurnIn>,
+}
+
+/// Where the chains were last burnt in, and how far they went since.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct BurnIn {
+    /// Observations of the burn-in.
+    pub at: usize,
+    /// Sweeps each chain ran since.
+    pub swept_since: usize,
+}
+
+/// The sweeps each chain of a complete fit on `fitted` observations owes a fit on `n > fitted`,
+/// after the burn-in `last`, and the burn-in the fit leaves: every chain sweeps at least
+/// `burn_in` times each time the observations double. `sweeps` per new observation, so that
+/// observations told in a batch move the chains as far as the same observations told one at a
+/// time, at most `max(burn_in, sweeps)`; and once the observations have doubled since the last
+/// burn-in, whatever a burn-in's worth of sweeps still lacks, so that this fit is a burn-in.
+/// One sweep per observation follows the posterior while the data grow slowly, not when they
+/// jump (a burn-in on 5 observations, then 5 more: the mixture's standard deviation about 9
+/// times the posterior's). The reference library burns in again at every relearn; this
+/// schedule burns in about log2(n) times, each costing at most a burn-in on its observations,
+/// and for observations told one at a time (`sweeps` 1) past about 2 `burn_in` the chains' own
+/// sweeps suffice.
+pub fn advance_schedule(
+    fitted: usize,
+    last: BurnIn,
+    n: usize,
+    burn_in: usize,
+    sweeps: usize,
+) -> (usize, BurnIn) {
+    let per_observation = sweeps
+        .saturating_mul(n.saturating_sub(fitted))
+        .min(burn_in.max(sweeps));
+    if n >= 2 * last.at.max(1) {
+        let lacking = burn_in.saturating_sub(last.swept_since);
+        let owed = per_observation.max(lacking);
+        (
+            owed,
+            BurnIn {
+                at: n,
+                swept_since: 0,
+            },
+        )
+    } else {
+        let swept_since = last.swept_since.saturating_add(per_observation);
+        (
+            per_observation,
+            BurnIn {
+                at: last.at,
+                swept_since,
+            },
+        )
+    }
 }
 
 impl ChainState {
+    /// The chains' last burn-in; for a state written before it was kept, one on its last
+    /// complete fit's observations.
+    fn last_burn_in(&self) -> BurnIn {
+        self.burn_in.unwrap_or(BurnIn {
+            at: self.observations,
+            swept_since: 0,
+        })
+    }
+
     /// The chain sweeps an unfinished fit still owes (0 when there is none).
     pub fn sweeps_owed(&self) -> usize {
         self.unfinished
@@ -410,6 +479,7 @@ impl Engine {
                     .into_iter()
                     .map(|theta| Chain::new(theta, 0))
                     .collect(),
+                burn_in: fit.burn_in,
             }),
             ..before.unwrap_or_default()
         });
@@ -800,25 +870,45 @@ impl Engine {
                 sweeps,
             } => {
                 let saved = self.chain.as_ref().filter(|c| usable(c, *particles));
-                // The chains this fit runs: an unfinished fit on these observations continued;
-                // otherwise the last complete fit advanced by `sweeps` (none when it is on these
-                // observations), or, before the first, `burn_in` sweeps from the prior's centre.
+                // The chains this fit runs, and the burn-in it leaves: an unfinished fit on
+                // these observations continued; otherwise the last complete fit advanced as
+                // `advance_schedule` says (not at all when it is on these observations), or,
+                // before the first, `burn_in` sweeps from the prior's centre.
                 let resumed = self
                     .chain
                     .as_ref()
                     .and_then(|c| c.unfinished_on(n, *particles, self.dims))
-                    .map(|u| u.chains.clone());
+                    .map(|u| {
+                        let last = saved.map(ChainState::last_burn_in);
+                        (u.chains.clone(), u.burn_in.or(last))
+                    });
                 let chains = resumed.or_else(|| match saved {
                     Some(c) if c.observations == n => None,
-                    Some(c) => Some(
-                        c.particles
+                    Some(c) => {
+                        let (owed, after) = advance_schedule(
+                            c.observations,
+                            c.last_burn_in(),
+                            n,
+                            *burn_in,
+                            *sweeps,
+                        );
+                        let chains = c
+                            .particles
                             .iter()
-                            .map(|theta| Chain::new(theta.clone(), *sweeps))
-                            .collect(),
-                    ),
-                    None => Some(vec![Chain::new(start, *burn_in); *particles]),
+                            .map(|theta| Chain::new(theta.clone(), owed))
+                            .collect();
+                        Some((chains, Some(after)))
+                    }
+                    None => {
+                        let first = BurnIn {
+                            at: n,
+                            swept_since: 0,
+                        };
+                        let chains = vec![Chain::new(start, *burn_in); *particles];
+                        Some((chains, Some(first)))
+                    }
                 });
-                if let Some(mut chains) = chains {
+                if let Some((mut chains, burnt_in)) = chains {
                     let owed: usize = chains.iter().map(|c| c.sweeps_left).sum();
                     let advanced = advance_chains(
                         posterior,
@@ -836,6 +926,7 @@ impl Engine {
                                 observations: n,
                                 particles: thetas.clone(),
                                 unfinished: None,
+                                burn_in: burnt_in,
                             });
                             (thetas, Some(fitted))
                         }
@@ -848,6 +939,7 @@ impl Engine {
                                     unfinished: Some(UnfinishedFit {
                                         observations: n,
                                         chains,
+                                        burn_in: burnt_in,
                                     }),
                                     ..last.unwrap_or_default()
                                 });
@@ -885,6 +977,7 @@ impl Engine {
                     observations: n,
                     particles: thetas.clone(),
                     unfinished: None,
+                    burn_in: None,
                 });
                 (thetas, None)
             }
@@ -1018,7 +1111,37 @@ fn argmax(values: &[f64]) -> usize {
 
 #[cfg(test)]
 mod tests {
-    use super::standardise;
+    use super::{BurnIn, advance_schedule, standardise};
+
+    #[test]
+    fn chains_sweep_per_new_observation_and_a_burn_in_each_time_the_data_double() {
+        let at = |at, swept_since| BurnIn { at, swept_since };
+        // (fitted, last burn-in, n, burn_in, sweeps) -> (sweeps owed, the burn-in after)
+        let one = advance_schedule(40, at(30, 10), 41, 100, 1);
+        assert_eq!(one, (1, at(30, 11)));
+        let batch = advance_schedule(40, at(30, 10), 44, 100, 1);
+        assert_eq!(batch, (4, at(30, 14)), "a batch of four: four sweeps");
+        assert_eq!(
+            advance_schedule(40, at(30, 0), 44, 100, 3),
+            (12, at(30, 12))
+        );
+        let capped = advance_schedule(50, at(30, 0), 59, 5, 1);
+        assert_eq!(capped, (5, at(30, 5)), "at most max(burn_in, sweeps)");
+        assert_eq!(advance_schedule(50, at(30, 0), 59, 5, 8), (8, at(30, 8)));
+        // Doubled since the last burn-in: what a burn-in's worth still lacks.
+        assert_eq!(advance_schedule(5, at(5, 0), 10, 100, 1), (100, at(10, 0)));
+        let told_one_by_one = advance_schedule(63, at(32, 31), 64, 100, 1);
+        assert_eq!(told_one_by_one, (69, at(64, 0)));
+        let enough = advance_schedule(255, at(128, 127), 256, 100, 1);
+        assert_eq!(enough, (1, at(256, 0)), "the chains swept enough");
+        assert_eq!(advance_schedule(1, at(1, 0), 2, 100, 1), (100, at(2, 0)));
+        // Never fewer sweeps at a doubling than the observations alone give.
+        assert_eq!(advance_schedule(50, at(30, 0), 60, 5, 8), (8, at(60, 0)));
+        assert_eq!(advance_schedule(50, at(30, 0), 60, 0, 1), (1, at(60, 0)));
+        // `sweeps: 0`: the chains move only when they burn in.
+        assert_eq!(advance_schedule(6, at(5, 0), 9, 100, 0), (0, at(5, 0)));
+        assert_eq!(advance_schedule(9, at(5, 0), 10, 100, 0), (100, at(10, 0)));
+    }
 
     #[test]
     fn outputs_are_scaled_alike_in_any_unit() {

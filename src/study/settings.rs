@@ -22,7 +22,9 @@ pub enum Strategy {
 pub enum Hyperparameters {
     /// Marginalised by slice sampling: `particles` independent chains, whose current states form
     /// the mixture. On the first fit every chain runs `burn_in` sweeps from the prior's centre;
-    /// when the data change, every chain continues from its last state for `sweeps` sweeps.
+    /// when the data grow, every chain continues from its last state for `sweeps` sweeps per
+    /// new observation (at most `max(burn_in, sweeps)`), or burns in again (at least `burn_in`
+    /// sweeps) once the observations have doubled since its last burn-in (see [`crate::study::engine::advance_schedule`]).
     Mcmc {
         particles: usize,
         burn_in: usize,
@@ -38,7 +40,7 @@ pub enum Hyperparameters {
 }
 
 /// The default MCMC: the reference library's 10 particles and 100 burn-in sweeps, then one
-/// sweep per chain each time the data change.
+/// sweep per chain and new observation.
 pub const DEFAULT_PARTICLES: usize = 10;
 pub const DEFAULT_BURN_IN: usize = 100;
 pub const DEFAULT_SWEEPS: usize = 1;
@@ -154,10 +156,12 @@ pub mod bounds {
     /// MCMC chains. Each particle is a Gaussian process with its own Cholesky factor (8 MB at
     /// 1000 observations) and its own likelihood evaluations; the reference keeps 10.
     pub const PARTICLES: usize = 64;
-    /// Slice-sampling sweeps of the first fit: each is about six likelihood evaluations (a
-    /// Cholesky factorisation each) per hyperparameter and particle; the reference burns in 100.
+    /// Slice-sampling sweeps of a burn-in (the first fit's, and again each time the observations
+    /// double): each is about six likelihood evaluations (a Cholesky factorisation each) per
+    /// hyperparameter and particle; the reference burns in 100.
     pub const BURN_IN: usize = 2000;
-    /// Sweeps per refit; the default is 1.
+    /// Sweeps per new observation; the default is 1 (a refit sweeps at most
+    /// `max(burn_in, sweeps)`).
     pub const SWEEPS: usize = 100;
     /// Input noise, a standard deviation in unit-cube units: beyond the whole range it says
     /// nothing more (the paper's is 0.03).

@@ -17,18 +17,25 @@ pub struct Step {
     pub jump: bool,
 }
 
-/// How many consecutive model-based results at the end of `steps` are stuck.
+/// How many consecutive model-based results at the end of `steps` are stuck. Each is compared
+/// with the result before it that was not a jump: the reference resets its count at a jump but
+/// keeps y_prev, the result of the iteration that triggered it (BayesOpt's `stepOptimization`).
 pub fn stuck_iterations(steps: &[Step], observation_noise: f64) -> usize {
     let threshold = observation_noise * observation_noise;
     let mut stuck = 0;
-    for pair in steps.windows(2) {
-        let (prev, next) = (pair[0], pair[1]);
-        if next.jump {
+    let mut previous: Option<f64> = None;
+    for step in steps {
+        if step.jump {
             stuck = 0;
-        } else if next.model_based {
-            let flat = (prev.target - next.target).powi(2) < threshold;
+            continue;
+        }
+        if step.model_based
+            && let Some(prev) = previous
+        {
+            let flat = (prev - step.target).powi(2) < threshold;
             stuck = if flat { stuck + 1 } else { 0 };
         }
+        previous = Some(step.target);
     }
     stuck
 }
@@ -78,6 +85,18 @@ mod tests {
             ..step(0.5)
         });
         assert_eq!(stuck_iterations(&jumped, noise), 0);
+        // After a jump, a result is compared with the one before the jump, not the jump's:
+        // back on the flat result it counts (the reference's y_prev), on the jump's it does not.
+        let jump = Step {
+            jump: true,
+            ..step(0.9)
+        };
+        let mut back = steps.clone();
+        back.extend([jump, step(0.5)]);
+        assert_eq!(stuck_iterations(&back, noise), 1);
+        let mut onto_jump = steps.clone();
+        onto_jump.extend([jump, step(0.9)]);
+        assert_eq!(stuck_iterations(&onto_jump, noise), 0);
         // Varied results never fire it.
         let varied: Vec<Step> = (0..200).map(|i| step((i as f64 * 0.37) % 1.0)).collect();
         assert!(!jump_due(&varied, false, noise, 20));

@@ -91,8 +91,9 @@ pub enum SigmaPointBounds {
 #[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
 #[serde(tag = "mode", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Hyperparameters {
-    /// Marginalised by slice sampling with `particles` chains; `burn_in` sweeps on the first fit,
-    /// `sweeps` more per refit. Absent numbers take the engine's defaults (the study shows them).
+    /// Marginalised by slice sampling with `particles` chains; `burn_in` sweeps on the first fit
+    /// and again each time the observations double, `sweeps` more per new observation otherwise.
+    /// Absent numbers take the engine's defaults (the study shows them).
     Mcmc {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         particles: Option<u32>,

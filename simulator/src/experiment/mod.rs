@@ -350,7 +350,7 @@ fn record_settings(out: &Path, settings: &serde_json::Value) -> Result<()> {
     Ok(())
 }
 
-/// Whether `path` holds a run of `trials` rows (written whole, see [`optimize::write_csv`]).
+/// Whether `path` holds a run of `trials` rows (named once whole, see [`optimize::CsvWriter`]).
 fn complete(path: &Path, trials: u32) -> bool {
     std::fs::read_to_string(path).is_ok_and(|t| t.lines().count() == trials as usize + 1)
 }
