@@ -8,6 +8,7 @@ mod common;
 
 use std::path::Path;
 use std::process::Command;
+use std::time::Duration;
 
 use common::{Backend, Binary};
 use serde_json::{Value, json};
@@ -271,15 +272,9 @@ async fn sigterm_shuts_the_server_down_cleanly() {
         .status()
         .unwrap();
     assert!(status.success());
-    let mut exit = None;
-    for _ in 0..200 {
-        if let Some(code) = server.try_wait().unwrap() {
-            exit = Some(code);
-            break;
-        }
-        tokio::time::sleep(std::time::Duration::from_millis(25)).await;
-    }
-    let exit = exit.expect("ubo did not stop on SIGTERM");
+    let exit = exited_within(Duration::from_secs(5), || server.try_wait())
+        .await
+        .expect("ubo did not stop on SIGTERM");
     assert!(exit.success(), "{exit:?}");
     // The write-ahead log was checkpointed and the data is all in the database file.
     assert!(!dir.path().join("ubo.db-wal").exists());
@@ -363,14 +358,7 @@ async fn a_second_server_on_a_sqlite_file_is_refused() {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    let mut exited = None;
-    for _ in 0..200 {
-        exited = through_link.try_wait().unwrap();
-        if exited.is_some() {
-            break;
-        }
-        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
-    }
+    let exited = exited_within(Duration::from_secs(10), || through_link.try_wait()).await;
     if exited.is_none() {
         through_link.kill().unwrap();
         panic!("a second server started on the file through a symlink");
@@ -385,6 +373,24 @@ async fn a_second_server_on_a_sqlite_file_is_refused() {
     first.kill();
     let second = Binary::start(&db, &[]).await;
     let _: Study = second.get(&format!("/v1/studies/{}", s.id)).await;
+}
+
+/// How a process ended, polled by `try_wait` every 25 ms for at most `limit`; none if it still
+/// runs.
+async fn exited_within(
+    limit: Duration,
+    mut try_wait: impl FnMut() -> std::io::Result<Option<std::process::ExitStatus>>,
+) -> Option<std::process::ExitStatus> {
+    let start = std::time::Instant::now();
+    loop {
+        if let Some(status) = try_wait().unwrap() {
+            return Some(status);
+        }
+        if start.elapsed() >= limit {
+            return None;
+        }
+        tokio::time::sleep(Duration::from_millis(25)).await;
+    }
 }
 
 /// A tmpfs of `size` mounted on `dir`, unmounted when dropped; none where this process may not

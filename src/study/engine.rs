@@ -192,6 +192,16 @@ pub struct BurnIn {
     pub swept_since: usize,
 }
 
+impl BurnIn {
+    /// A burn-in just run on `n` observations.
+    pub fn on(n: usize) -> Self {
+        Self {
+            at: n,
+            swept_since: 0,
+        }
+    }
+}
+
 /// The sweeps each chain of a complete fit on `fitted` observations owes a fit on `n > fitted`,
 /// after the burn-in `last`, and the burn-in the fit leaves: every chain sweeps at least
 /// `burn_in` times each time the observations double. `sweeps` per new observation, so that
@@ -216,14 +226,7 @@ pub fn advance_schedule(
         .min(burn_in.max(sweeps));
     if n >= 2 * last.at.max(1) {
         let lacking = burn_in.saturating_sub(last.swept_since);
-        let owed = per_observation.max(lacking);
-        (
-            owed,
-            BurnIn {
-                at: n,
-                swept_since: 0,
-            },
-        )
+        (per_observation.max(lacking), BurnIn::on(n))
     } else {
         let swept_since = last.swept_since.saturating_add(per_observation);
         (
@@ -240,10 +243,7 @@ impl ChainState {
     /// The chains' last burn-in; for a state written before it was kept, one on its last
     /// complete fit's observations.
     fn last_burn_in(&self) -> BurnIn {
-        self.burn_in.unwrap_or(BurnIn {
-            at: self.observations,
-            swept_since: 0,
-        })
+        self.burn_in.unwrap_or(BurnIn::on(self.observations))
     }
 
     /// The chain sweeps an unfinished fit still owes (0 when there is none).
@@ -900,12 +900,8 @@ impl Engine {
                         Some((chains, Some(after)))
                     }
                     None => {
-                        let first = BurnIn {
-                            at: n,
-                            swept_since: 0,
-                        };
                         let chains = vec![Chain::new(start, *burn_in); *particles];
-                        Some((chains, Some(first)))
+                        Some((chains, Some(BurnIn::on(n))))
                     }
                 });
                 if let Some((mut chains, burnt_in)) = chains {
