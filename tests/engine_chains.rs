@@ -68,3 +68,25 @@ fn chains_burnt_in_on_half_the_data_are_burnt_in_again() {
         );
     }
 }
+
+/// The slice sampler's widths are fitted to the chains at each burn-in (the first fit, and
+/// each time the observations double) and kept between them, so that the sweeps between two
+/// burn-ins run one kernel.
+#[test]
+fn slice_widths_are_fitted_at_each_burn_in_and_kept_between() {
+    let data = observations();
+    let mut engine = Engine::new(2, settings(3)).unwrap();
+    let widths = |engine: &Engine| engine.chain_state().unwrap().slice_widths.clone().unwrap();
+    engine.incumbents(&data[..4]).unwrap();
+    let first = widths(&engine);
+    assert_eq!(first.len(), 3);
+    assert!(first.iter().all(|w| w.is_finite() && *w > 0.0), "{first:?}");
+    engine.incumbents(&data[..6]).unwrap();
+    assert_eq!(
+        widths(&engine),
+        first,
+        "kept while the data have not doubled"
+    );
+    engine.incumbents(&data[..8]).unwrap();
+    assert_ne!(widths(&engine), first, "fitted again at the burn-in on 8");
+}

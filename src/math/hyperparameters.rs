@@ -96,21 +96,66 @@ impl Posterior<'_> {
     }
 }
 
-/// Slice-sampler tuning: initial bracket width (log units) and the stepping-out limit.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Slice-sampler tuning: the initial bracket width of each coordinate (log units) and the
+/// stepping-out limit.
+#[derive(Debug, Clone, PartialEq)]
 pub struct SliceSettings {
-    pub width: f64,
+    pub widths: Vec<f64>,
     pub max_steps: usize,
 }
 
-impl Default for SliceSettings {
-    fn default() -> Self {
+impl SliceSettings {
+    /// The default bracket, [`DEFAULT_SLICE_WIDTH`] on each of `coordinates`.
+    pub fn uniform(coordinates: usize) -> Self {
+        Self::with_widths(vec![DEFAULT_SLICE_WIDTH; coordinates])
+    }
+
+    /// These bracket widths, with the default stepping-out limit.
+    pub fn with_widths(widths: Vec<f64>) -> Self {
         Self {
-            width: 1.5,
+            widths,
             max_steps: 10,
         }
     }
+
+    /// Widths fitted to a population of chains: [`SLICE_WIDTHS_PER_SD`] times each
+    /// coordinate's standard deviation across `thetas`, at least [`MIN_SLICE_WIDTH`] and at
+    /// most the coordinate's allowed range (`lo`, `hi`). Neal (2003, sec. 4.1) asks for a
+    /// width of about the slice's typical size; the default, fit for the prior, is 5 to 10
+    /// times that once a few dozen observations narrow the posterior, and shrinking the
+    /// bracket back then took most of a coordinate update's likelihood evaluations (6.25 at
+    /// n = 160 on the engine benchmark's data, 4.8 with these widths). Fitted at a burn-in and
+    /// kept until the next (see the engine's schedule), so that every sweep between them runs
+    /// one fixed kernel, which leaves the posterior invariant (the widths depend on the chains'
+    /// past, as a sampler adapted in its warm-up and then frozen does).
+    pub fn fitted(thetas: &[Vec<f64>], lo: &[f64], hi: &[f64]) -> Self {
+        let m = thetas.len().max(1) as f64;
+        let widths = (0..lo.len())
+            .map(|k| {
+                let mean = thetas.iter().map(|t| t[k]).sum::<f64>() / m;
+                let variance = thetas.iter().map(|t| (t[k] - mean).powi(2)).sum::<f64>() / m;
+                (SLICE_WIDTHS_PER_SD * variance.sqrt()).clamp(MIN_SLICE_WIDTH, hi[k] - lo[k])
+            })
+            .collect();
+        Self::with_widths(widths)
+    }
 }
+
+/// The initial bracket width before any burn-in (log units): about the prior's scale within
+/// the bounds.
+pub const DEFAULT_SLICE_WIDTH: f64 = 1.5;
+
+/// Fitted bracket widths per standard deviation of the chains (see [`SliceSettings::fitted`]).
+/// The chains' spread is a coordinate's marginal spread, wider than the conditional one a
+/// coordinate update sees where coordinates correlate (length-scales with the signal
+/// variance). Likelihood evaluations per fit of 10 chains at n = 160, for 1, 1.5, 2 and 3: 190,
+/// 194, 203, 216 on the engine benchmark's Hartmann-3 data, 211-222, 195-202, 193-195,
+/// 189-190 on two grasp studies (3-D UBO on the mug and the glass); 260 with the default.
+pub const SLICE_WIDTHS_PER_SD: f64 = 2.0;
+
+/// The narrowest fitted bracket (log units): chains bunched closer than this still get a
+/// bracket that steps out to a tenth of a log unit.
+pub const MIN_SLICE_WIDTH: f64 = 0.01;
 
 /// A long computation stopped early because `stop` said so (checked between its sweeps).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -157,7 +202,7 @@ impl Chain {
 pub fn advance_chains<T: Send>(
     posterior: &Posterior<'_>,
     chains: &mut [Chain],
-    settings: SliceSettings,
+    settings: &SliceSettings,
     seed: u64,
     stop: &(dyn Fn() -> bool + Sync),
     then: impl Fn(&[f64]) -> T + Sync,
@@ -170,14 +215,13 @@ pub fn advance_chains<T: Send>(
             if chain.sweeps_left > 0 && !stop() {
                 let mut rng = seeded_stream(&[seed, i as u64]);
                 rng.set_word_pos(u128::from(chain.stream_position));
-                let widths = vec![settings.width; chain.theta.len()];
                 let mut logp = log_density(&chain.theta);
                 loop {
                     logp = slice::sweep(
                         &mut chain.theta,
                         logp,
                         &log_density,
-                        &widths,
+                        &settings.widths,
                         settings.max_steps,
                         &mut rng,
                     );
@@ -245,8 +289,7 @@ pub fn maximum_a_posteriori(
     stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<Vec<f64>, Interrupted> {
     let mut rng = seeded_rng(&[seed, u64::MAX]);
-    let settings = SliceSettings::default();
-    let widths = vec![settings.width; start.len()];
+    let settings = SliceSettings::uniform(start.len());
     let log_density = |t: &[f64]| posterior.log_density(t);
     let mut theta = start.to_vec();
     let mut logp = log_density(&theta);
@@ -259,7 +302,7 @@ pub fn maximum_a_posteriori(
             &mut theta,
             logp,
             &log_density,
-            &widths,
+            &settings.widths,
             settings.max_steps,
             &mut rng,
         );
@@ -317,7 +360,7 @@ mod tests {
         advance_chains(
             posterior,
             &mut chains,
-            SliceSettings::default(),
+            &SliceSettings::uniform(3),
             seed,
             &never,
             |_| (),
@@ -326,6 +369,23 @@ mod tests {
         for (theta, chain) in thetas.iter_mut().zip(chains) {
             *theta = chain.theta;
         }
+    }
+
+    /// Fitted widths are the chains' spread times [`SLICE_WIDTHS_PER_SD`], within
+    /// [`MIN_SLICE_WIDTH`] and each coordinate's range.
+    #[test]
+    fn fitted_widths_follow_the_chains_spread_within_limits() {
+        // Coordinate 0 spreads with sd 0.1, coordinate 1 not at all, coordinate 2 over far
+        // more than its range.
+        let thetas: Vec<Vec<f64>> = [-1.0, 1.0]
+            .iter()
+            .map(|s| vec![0.5 + 0.1 * s, 0.2, 40.0 * s])
+            .collect();
+        let (lo, hi) = ([-5.0, -5.0, -6.0], [3.0, 3.0, 6.0]);
+        let w = SliceSettings::fitted(&thetas, &lo, &hi).widths;
+        assert!((w[0] - SLICE_WIDTHS_PER_SD * 0.1).abs() < 1e-12, "{w:?}");
+        assert_eq!(w[1], MIN_SLICE_WIDTH);
+        assert_eq!(w[2], 12.0);
     }
 
     /// Stopped after every few of its checks (a different number each time, the chains run
@@ -344,7 +404,7 @@ mod tests {
         let expected = advance_chains(
             &posterior,
             &mut unstopped,
-            SliceSettings::default(),
+            &SliceSettings::uniform(3),
             3,
             &never,
             fit,
@@ -357,7 +417,7 @@ mod tests {
             advance_chains(
                 &posterior,
                 &mut chains,
-                SliceSettings::default(),
+                &SliceSettings::uniform(3),
                 3,
                 &always,
                 fit
@@ -375,7 +435,7 @@ mod tests {
             let result = advance_chains(
                 &posterior,
                 &mut chains,
-                SliceSettings::default(),
+                &SliceSettings::uniform(3),
                 3,
                 &stop,
                 fit,

@@ -43,6 +43,56 @@ pub fn to_matrix(points: &[Vec<f64>], dims: usize) -> Mat<f64> {
     Mat::from_fn(points.len(), dims, |i, k| points[i][k])
 }
 
+/// The first index of the largest of a set of values and that value, computing values only
+/// where their upper bounds `bounds` could reach the largest: candidates in order of decreasing
+/// bound (ties by index), `exact` asked for `batch` at a time, until the next bound lies below
+/// the largest exact value found. A value whose bound is below another's value can neither
+/// exceed nor equal it, so the result is that of exact values everywhere. A bound that is not
+/// a number screens nothing: every value is computed. `exact` may fail, which ends the search.
+pub fn screened_argmax<E>(
+    bounds: &[f64],
+    batch: usize,
+    mut exact: impl FnMut(&[usize]) -> Result<Vec<f64>, E>,
+) -> Result<Option<(usize, f64)>, E> {
+    if bounds.iter().any(|b| b.is_nan()) {
+        let all: Vec<usize> = (0..bounds.len()).collect();
+        let values = exact(&all)?;
+        return Ok(first_largest(all.into_iter().zip(values)));
+    }
+    let mut order: Vec<usize> = (0..bounds.len()).collect();
+    order.sort_by(|&a, &b| bounds[b].total_cmp(&bounds[a]).then(a.cmp(&b)));
+    let mut known: Vec<(usize, f64)> = Vec::new();
+    let mut best: Option<(usize, f64)> = None;
+    for chunk in order.chunks(batch.max(1)) {
+        let reach: Vec<usize> = chunk
+            .iter()
+            .copied()
+            .take_while(|&i| best.is_none_or(|(_, v)| bounds[i] >= v))
+            .collect();
+        if reach.is_empty() {
+            break;
+        }
+        let values = exact(&reach)?;
+        known.extend(reach.iter().copied().zip(values));
+        known.sort_unstable_by_key(|(i, _)| *i);
+        best = first_largest(known.iter().copied());
+        if reach.len() < chunk.len() {
+            break;
+        }
+    }
+    Ok(best)
+}
+
+/// The first (lowest-index) of the largest values among `(index, value)` in increasing index
+/// order, as `argmax` over all the values would pick it.
+fn first_largest(values: impl Iterator<Item = (usize, f64)>) -> Option<(usize, f64)> {
+    values.fold(None, |best, (i, v)| match best {
+        Some((_, b)) if v > b => Some((i, v)),
+        Some(_) => best,
+        None => Some((i, v)),
+    })
+}
+
 /// A start of [`compass_search`].
 struct Search {
     x: Vec<f64>,
@@ -600,6 +650,7 @@ mod tests {
     use crate::math::kernel::Matern52;
     use crate::math::mixture::Mixture;
     use crate::math::seeded_rng;
+    use rand::RngExt;
 
     /// A two-particle mixture on a wiggly function, sampled sparsely so EI is multi-modal.
     fn mixture(dims: usize) -> (Mixture, f64) {
@@ -802,6 +853,63 @@ mod tests {
 
     /// Where every value is minus infinity (a stop cut the stage short), the local stage still
     /// returns a point of the cube, one of its starts, not an empty one.
+    /// The screened argmax picks what argmax over exact values picks (the first of equals),
+    /// computing fewer of them, whatever the slack of the bounds; a NaN bound computes all.
+    #[test]
+    fn screened_argmax_is_the_exact_argmax() {
+        let mut rng = seeded_rng(&[5]);
+        for case in 0..200 {
+            let n = 1 + case % 40;
+            // Coarse values, so that ties occur.
+            let values: Vec<f64> = (0..n)
+                .map(|_| (rng.random::<f64>() * 6.0).floor())
+                .collect();
+            let slack = if case % 3 == 0 { 0.0 } else { 2.0 };
+            let bounds: Vec<f64> = values
+                .iter()
+                .map(|v| v + slack * rng.random::<f64>())
+                .collect();
+            let mut computed = 0;
+            let found = screened_argmax(&bounds, 1 + case % 5, |rows: &[usize]| {
+                computed += rows.len();
+                Ok::<_, ()>(rows.iter().map(|&i| values[i]).collect())
+            })
+            .unwrap();
+            let first = (0..n).fold(0, |b, i| if values[i] > values[b] { i } else { b });
+            assert_eq!(
+                found,
+                Some((first, values[first])),
+                "case {case}: {values:?}"
+            );
+            assert!(computed <= n);
+        }
+        let values = [1.0, 3.0, 2.0, 0.0];
+        let mut computed = 0;
+        let found = screened_argmax(&[1.5, 3.5, 2.5, 0.5], 1, |rows: &[usize]| {
+            computed += rows.len();
+            Ok::<_, ()>(rows.iter().map(|&i| values[i]).collect())
+        });
+        assert_eq!(
+            (found, computed),
+            (Ok(Some((1, 3.0))), 1),
+            "one value computed"
+        );
+        let mut computed = 0;
+        let found = screened_argmax(&[1.5, f64::NAN, 2.5, 0.5], 1, |rows: &[usize]| {
+            computed += rows.len();
+            Ok::<_, ()>(rows.iter().map(|&i| values[i]).collect())
+        });
+        assert_eq!(
+            (found, computed),
+            (Ok(Some((1, 3.0))), 4),
+            "a NaN bound screens nothing"
+        );
+        assert_eq!(
+            screened_argmax(&[1.0], 1, |_: &[usize]| Err("stopped")),
+            Err("stopped")
+        );
+    }
+
     #[test]
     fn refine_returns_a_start_when_every_value_is_minus_infinity() {
         let mut f = |batch: &[Vec<f64>]| vec![f64::NEG_INFINITY; batch.len()];

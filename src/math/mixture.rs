@@ -119,4 +119,17 @@ impl Mixture {
         let expanded = sigma.expand(points);
         sigma.combine(&self.mean(expanded.as_ref()))
     }
+
+    /// Upper bounds of [`Self::unscented_mean`] at about half its cost: each particle's mean
+    /// bound (see [`GaussianProcess::predict_upper_bounds`]), averaged over the particles and
+    /// combined over the sigma points as the exact means are. Rounding to nearest is monotone,
+    /// so sums and products with the sigma points' weights, which are nonnegative
+    /// (`sigma_point_k` >= 0), keep the bound in floating point.
+    pub fn unscented_mean_bound(&self, points: MatRef<'_, f64>, sigma: &SigmaPoints) -> Vec<f64> {
+        debug_assert!(sigma.weights().iter().all(|w| *w >= 0.0));
+        let expanded = sigma.expand(points);
+        sigma.combine(&self.average(expanded.nrows(), |gp| {
+            gp.predict_upper_bounds(expanded.as_ref()).0
+        }))
+    }
 }

@@ -354,7 +354,7 @@ mod golden {
 
     /// The same with the last burn-in of the complete fit and of the part-way one (a state
     /// written before they were kept reads as burnt in on its fit's observations).
-    const BURNT_IN: &str = r#"{"observations":12,"particles":[[-1.2039728043259361,0.1,-0.30000000000000004]],"unfinished":{"observations":13,"chains":[{"theta":[0.5,-0.25,2.0],"sweeps_left":40,"stream_position":18446744073709551615}],"burn_in":{"at":13,"swept_since":0}},"burn_in":{"at":6,"swept_since":6}}"#;
+    const BURNT_IN: &str = r#"{"observations":12,"particles":[[-1.2039728043259361,0.1,-0.30000000000000004]],"unfinished":{"observations":13,"chains":[{"theta":[0.5,-0.25,2.0],"sweeps_left":40,"stream_position":18446744073709551615}],"burn_in":{"at":13,"swept_since":0}},"burn_in":{"at":6,"swept_since":6},"slice_widths":[0.25,0.5,1.5]}"#;
 
     #[test]
     fn a_logged_location_shows_no_password() {
@@ -396,6 +396,7 @@ mod golden {
             particles: vec![vec![0.3f64.ln(), 0.1, 0.1 - 0.4]],
             unfinished: None,
             burn_in: None,
+            slice_widths: None,
         };
         assert_eq!(super::to_json(&chain), CHAIN);
         let stopped = ChainState {
@@ -416,6 +417,7 @@ mod golden {
             at: 6,
             swept_since: 6,
         });
+        burnt_in.slice_widths = Some(vec![0.25, 0.5, 1.5]);
         if let Some(u) = &mut burnt_in.unfinished {
             u.burn_in = Some(BurnIn {
                 at: 13,

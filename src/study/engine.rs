@@ -22,7 +22,7 @@ use crate::math::hyperparameters::{
 };
 use crate::math::kernel::PairwiseDifferences;
 use crate::math::lattice::ScreenedLattice;
-use crate::math::maximise::{GlobalStage, MaximiserSettings, refine, to_matrix};
+use crate::math::maximise::{GlobalStage, MaximiserSettings, refine, screened_argmax, to_matrix};
 use crate::math::mixture::Mixture;
 use crate::math::prior_mean::PriorMean;
 use crate::math::{mix_seed, seeded_rng};
@@ -169,6 +169,11 @@ pub struct ChainState {
     /// was kept).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub burn_in: Option<BurnIn>,
+    /// The slice sampler's bracket widths, fitted to the chains' spread at their last burn-in
+    /// and used by every sweep until the next one (see [`SliceSettings::fitted`]; absent
+    /// before the first burn-in that kept them: the default width).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slice_widths: Option<Vec<f64>>,
 }
 
 /// A fit stopped part-way (see [`ChainState::unfinished`]).
@@ -303,6 +308,11 @@ const STREAM_RANDOM: u64 = 4;
 /// where one batch is a Latin hypercube of 8,000 points in 16 dimensions at 1,000
 /// observations (minutes of work in one piece). Ordinary batches take one piece.
 const STOP_CHECK_WORK: usize = 1 << 30;
+
+/// Observations whose unscented means are computed at a time while their bounds could reach
+/// the best (see [`screened_argmax`]): in 3-D, 56 sigma points, about two of the GP's blocks
+/// of [`LANES`] points.
+const UNSCENTED_INCUMBENT_BATCH: usize = 8;
 
 /// How many uniform draws a random point may take to land outside the separation of every
 /// observed and pending point (each draw almost always does).
@@ -795,15 +805,23 @@ impl Engine {
         };
 
         let observed_best = argmax(&raw);
-        let u = {
+        let (unscented_best, unscented_value) = {
             let _stage = stage_span!(stage::INCUMBENTS);
-            // A mean costs a kernel row (n d) per particle and sigma point.
+            // A mean costs a kernel row (n d) per particle and sigma point; its bound about
+            // half of that. Exact means only at the observations whose bounds reach the best.
             let work = self.sigma.len() * mixture.particles().len() * n * self.dims;
-            in_batches(x.as_ref(), work, &self.stop, |rows| {
-                mixture.unscented_mean(rows, &self.sigma)
-            })?
+            let bounds = in_batches(x.as_ref(), work / 2, &self.stop, |rows| {
+                mixture.unscented_mean_bound(rows, &self.sigma)
+            })?;
+            let exact = |rows: &[usize]| {
+                let points = Mat::from_fn(rows.len(), self.dims, |r, k| x[(rows[r], k)]);
+                in_batches(points.as_ref(), work, &self.stop, |block| {
+                    mixture.unscented_mean(block, &self.sigma)
+                })
+            };
+            screened_argmax(&bounds, UNSCENTED_INCUMBENT_BATCH, exact)?
+                .expect("at least one observation")
         };
-        let unscented_best = argmax(&u);
         let incumbents = Incumbents {
             observed: Some(Incumbent {
                 index: observed_best,
@@ -813,12 +831,12 @@ impl Engine {
             unscented: Some(Incumbent {
                 index: unscented_best,
                 x: observations[unscented_best].x.clone(),
-                value: standardisation.mean + standardisation.scale * u[unscented_best],
+                value: standardisation.mean + standardisation.scale * unscented_value,
             }),
         };
         let improvement_target = match self.settings.strategy {
             Strategy::Bo => y[observed_best],
-            Strategy::Ubo => u[unscented_best],
+            Strategy::Ubo => unscented_value,
         };
         Ok(Fitted {
             key,
@@ -870,6 +888,15 @@ impl Engine {
                 sweeps,
             } => {
                 let saved = self.chain.as_ref().filter(|c| usable(c, *particles));
+                // The widths every sweep of this fit uses, whether it runs now or resumes after
+                // a stop: the last complete fit's.
+                let slice_widths = saved
+                    .and_then(|c| c.slice_widths.clone())
+                    .filter(|w| w.len() == self.dims + 1);
+                let slice = slice_widths.clone().map_or_else(
+                    || SliceSettings::uniform(self.dims + 1),
+                    SliceSettings::with_widths,
+                );
                 // The chains this fit runs, and the burn-in it leaves: an unfinished fit on
                 // these observations continued; otherwise the last complete fit advanced as
                 // `advance_schedule` says (not at all when it is on these observations), or,
@@ -906,23 +933,27 @@ impl Engine {
                 });
                 if let Some((mut chains, burnt_in)) = chains {
                     let owed: usize = chains.iter().map(|c| c.sweeps_left).sum();
-                    let advanced = advance_chains(
-                        posterior,
-                        &mut chains,
-                        SliceSettings::default(),
-                        seed,
-                        &*stop,
-                        |theta| conditioned.fit(theta),
-                    );
+                    let advanced =
+                        advance_chains(posterior, &mut chains, &slice, seed, &*stop, |theta| {
+                            conditioned.fit(theta)
+                        });
                     match advanced {
                         Ok(fitted) => {
                             let thetas: Vec<Vec<f64>> =
                                 chains.into_iter().map(|c| c.theta).collect();
+                            // A burn-in fits the widths the sweeps until the next one use.
+                            let slice_widths = if burnt_in == Some(BurnIn::on(n)) {
+                                let (lo, hi) = posterior.bounds(self.dims);
+                                Some(SliceSettings::fitted(&thetas, &lo, &hi).widths)
+                            } else {
+                                slice_widths
+                            };
                             self.chain = Some(ChainState {
                                 observations: n,
                                 particles: thetas.clone(),
                                 unfinished: None,
                                 burn_in: burnt_in,
+                                slice_widths,
                             });
                             (thetas, Some(fitted))
                         }
@@ -974,6 +1005,7 @@ impl Engine {
                     particles: thetas.clone(),
                     unfinished: None,
                     burn_in: None,
+                    slice_widths: None,
                 });
                 (thetas, None)
             }
