@@ -36,6 +36,12 @@ const MIN_PIVOT: f64 = 1e-12;
 /// [`MIN_PIVOT`]): at n = 1000, about 1e-7 s2.
 const VARIANCE_BOUND_MARGIN: f64 = 1e-6;
 
+/// The smallest largest weight |s2 alpha_j| at which upper bounds hold (see
+/// [`GaussianProcess::upper_bounds_hold`]): 1e-6 times the profile's floor of 1e-31 is 1e-37,
+/// above single precision's smallest normal number (1.2e-38). Standardised outputs give
+/// weights of order one.
+const MIN_BOUNDED_WEIGHT: f64 = 1e-6;
+
 /// Points predicted together (the width of the vectorised loops; a short last block is padded,
 /// so callers that split long predictions keep to multiples of it).
 pub const LANES: usize = 32;
@@ -310,6 +316,18 @@ impl GaussianProcess {
         let mut bounds = vec![0.0; points.nrows()];
         self.predict_blocks(points, &mut means, Some((&mut bounds, Spread::Bounds)));
         (means, bounds)
+    }
+
+    /// Whether [`Self::predict_upper_bounds`] holds. Its error terms are summed in single
+    /// precision, each with a floor of 1e-31 times its weight |s2 alpha_j| (the profile's
+    /// cut-off); with the largest weight at least [`MIN_BOUNDED_WEIGHT`] that floor alone is a
+    /// normal single-precision number larger than every term that could underflow, so the
+    /// bound holds. Below it (outputs of subnormal size, which standardisation keeps as they are
+    /// when they are all alike) the screens must compute exact values instead.
+    pub fn upper_bounds_hold(&self) -> bool {
+        let s2 = self.kernel.signal_variance;
+        let largest = self.alpha.iter().fold(0.0f64, |m, a| m.max((a * s2).abs()));
+        largest >= MIN_BOUNDED_WEIGHT
     }
 
     /// Posterior means alone: m(x) + k(x, X) alpha, without the O(n^2) variance term.

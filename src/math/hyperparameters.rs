@@ -119,22 +119,33 @@ impl SliceSettings {
     }
 
     /// Widths fitted to a population of chains: [`SLICE_WIDTHS_PER_SD`] times each
-    /// coordinate's standard deviation across `thetas`, at least [`MIN_SLICE_WIDTH`] and at
-    /// most the coordinate's allowed range (`lo`, `hi`). Neal (2003, sec. 4.1) asks for a
+    /// coordinate's standard deviation across `thetas`, at most the coordinate's allowed range
+    /// (`lo`, `hi`); the default where that is below [`MIN_SLICE_WIDTH`] or there are fewer
+    /// than [`MIN_CHAINS_TO_FIT`] chains, whose spread says nothing of the posterior's (one
+    /// chain, or chains that have not moved from their common start). Neal (2003, sec. 4.1) asks for a
     /// width of about the slice's typical size; the default, fit for the prior, is 5 to 10
     /// times that once a few dozen observations narrow the posterior, and shrinking the
     /// bracket back then took most of a coordinate update's likelihood evaluations (6.25 at
     /// n = 160 on the engine benchmark's data, 4.8 with these widths). Fitted at a burn-in and
-    /// kept until the next (see the engine's schedule), so that every sweep between them runs
-    /// one fixed kernel, which leaves the posterior invariant (the widths depend on the chains'
-    /// past, as a sampler adapted in its warm-up and then frozen does).
+    /// kept until the next (see the engine's schedule), so that each sweep between them is one
+    /// fixed slice-sampling kernel, which leaves the posterior invariant; the widths depend on
+    /// the chains' states where they were fitted, as a sampler adapted in its warm-up and
+    /// then frozen does.
     pub fn fitted(thetas: &[Vec<f64>], lo: &[f64], hi: &[f64]) -> Self {
-        let m = thetas.len().max(1) as f64;
+        if thetas.len() < MIN_CHAINS_TO_FIT {
+            return Self::uniform(lo.len());
+        }
+        let m = thetas.len() as f64;
         let widths = (0..lo.len())
             .map(|k| {
                 let mean = thetas.iter().map(|t| t[k]).sum::<f64>() / m;
                 let variance = thetas.iter().map(|t| (t[k] - mean).powi(2)).sum::<f64>() / m;
-                (SLICE_WIDTHS_PER_SD * variance.sqrt()).clamp(MIN_SLICE_WIDTH, hi[k] - lo[k])
+                let width = SLICE_WIDTHS_PER_SD * variance.sqrt();
+                if width >= MIN_SLICE_WIDTH {
+                    width.min(hi[k] - lo[k])
+                } else {
+                    DEFAULT_SLICE_WIDTH
+                }
             })
             .collect();
         Self::with_widths(widths)
@@ -153,9 +164,14 @@ pub const DEFAULT_SLICE_WIDTH: f64 = 1.5;
 /// 189-190 on two grasp studies (3-D UBO on the mug and the glass); 260 with the default.
 pub const SLICE_WIDTHS_PER_SD: f64 = 2.0;
 
-/// The narrowest fitted bracket (log units): chains bunched closer than this still get a
-/// bracket that steps out to a tenth of a log unit.
+/// The narrowest fitted bracket (log units). Chains bunched closer than this have not spread
+/// (they start from one point: with no burn-in, the prior's centre), and a bracket this narrow
+/// would step out to a tenth of a log unit at most: the default is kept instead.
 pub const MIN_SLICE_WIDTH: f64 = 0.01;
+
+/// The fewest chains whose spread is taken for the posterior's (one chain has none; the
+/// engine's default is 10).
+pub const MIN_CHAINS_TO_FIT: usize = 4;
 
 /// A long computation stopped early because `stop` said so (checked between its sweeps).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -371,21 +387,24 @@ mod tests {
         }
     }
 
-    /// Fitted widths are the chains' spread times [`SLICE_WIDTHS_PER_SD`], within
-    /// [`MIN_SLICE_WIDTH`] and each coordinate's range.
+    /// Fitted widths are the chains' spread times [`SLICE_WIDTHS_PER_SD`], at most each
+    /// coordinate's range; a coordinate the chains have not spread over, and too few chains,
+    /// keep the default.
     #[test]
     fn fitted_widths_follow_the_chains_spread_within_limits() {
         // Coordinate 0 spreads with sd 0.1, coordinate 1 not at all, coordinate 2 over far
         // more than its range.
-        let thetas: Vec<Vec<f64>> = [-1.0, 1.0]
+        let thetas: Vec<Vec<f64>> = [-1.0, 1.0, -1.0, 1.0]
             .iter()
             .map(|s| vec![0.5 + 0.1 * s, 0.2, 40.0 * s])
             .collect();
         let (lo, hi) = ([-5.0, -5.0, -6.0], [3.0, 3.0, 6.0]);
         let w = SliceSettings::fitted(&thetas, &lo, &hi).widths;
         assert!((w[0] - SLICE_WIDTHS_PER_SD * 0.1).abs() < 1e-12, "{w:?}");
-        assert_eq!(w[1], MIN_SLICE_WIDTH);
+        assert_eq!(w[1], DEFAULT_SLICE_WIDTH);
         assert_eq!(w[2], 12.0);
+        let one = SliceSettings::fitted(&thetas[..1], &lo, &hi).widths;
+        assert_eq!(one, vec![DEFAULT_SLICE_WIDTH; 3], "one chain has no spread");
     }
 
     /// Stopped after every few of its checks (a different number each time, the chains run

@@ -47,8 +47,9 @@ pub fn to_matrix(points: &[Vec<f64>], dims: usize) -> Mat<f64> {
 /// where their upper bounds `bounds` could reach the largest: candidates in order of decreasing
 /// bound (ties by index), `exact` asked for `batch` at a time, until the next bound lies below
 /// the largest exact value found. A value whose bound is below another's value can neither
-/// exceed nor equal it, so the result is that of exact values everywhere. A bound that is not
-/// a number screens nothing: every value is computed. `exact` may fail, which ends the search.
+/// exceed nor equal it, so the result is that of exact values everywhere (for values that are
+/// numbers). A bound that is not a number screens nothing: every value is computed. `exact`
+/// may fail, which ends the search.
 pub fn screened_argmax<E>(
     bounds: &[f64],
     batch: usize,
@@ -851,8 +852,6 @@ mod tests {
         );
     }
 
-    /// Where every value is minus infinity (a stop cut the stage short), the local stage still
-    /// returns a point of the cube, one of its starts, not an empty one.
     /// The screened argmax picks what argmax over exact values picks (the first of equals),
     /// computing fewer of them, whatever the slack of the bounds; a NaN bound computes all.
     #[test]
@@ -881,35 +880,36 @@ mod tests {
                 Some((first, values[first])),
                 "case {case}: {values:?}"
             );
-            assert!(computed <= n);
+            // Exact bounds: the first batch, then only the other maxima.
+            let maxima = values.iter().filter(|v| **v == values[first]).count();
+            if slack == 0.0 {
+                assert!(
+                    computed <= 1 + case % 5 + maxima,
+                    "case {case}: {computed} computed"
+                );
+            }
         }
         let values = [1.0, 3.0, 2.0, 0.0];
-        let mut computed = 0;
-        let found = screened_argmax(&[1.5, 3.5, 2.5, 0.5], 1, |rows: &[usize]| {
-            computed += rows.len();
-            Ok::<_, ()>(rows.iter().map(|&i| values[i]).collect())
-        });
-        assert_eq!(
-            (found, computed),
-            (Ok(Some((1, 3.0))), 1),
-            "one value computed"
-        );
-        let mut computed = 0;
-        let found = screened_argmax(&[1.5, f64::NAN, 2.5, 0.5], 1, |rows: &[usize]| {
-            computed += rows.len();
-            Ok::<_, ()>(rows.iter().map(|&i| values[i]).collect())
-        });
-        assert_eq!(
-            (found, computed),
-            (Ok(Some((1, 3.0))), 4),
-            "a NaN bound screens nothing"
-        );
+        let screen = |bounds: &[f64]| {
+            let mut computed = 0;
+            let found = screened_argmax(bounds, 1, |rows: &[usize]| {
+                computed += rows.len();
+                Ok::<_, ()>(rows.iter().map(|&i| values[i]).collect())
+            });
+            (found, computed)
+        };
+        let one = screen(&[1.5, 3.5, 2.5, 0.5]);
+        assert_eq!(one, (Ok(Some((1, 3.0))), 1), "one value computed");
+        let all = screen(&[1.5, f64::NAN, 2.5, 0.5]);
+        assert_eq!(all, (Ok(Some((1, 3.0))), 4), "a NaN bound screens nothing");
         assert_eq!(
             screened_argmax(&[1.0], 1, |_: &[usize]| Err("stopped")),
             Err("stopped")
         );
     }
 
+    /// Where every value is minus infinity (a stop cut the stage short), the local stage still
+    /// returns a point of the cube, one of its starts, not an empty one.
     #[test]
     fn refine_returns_a_start_when_every_value_is_minus_infinity() {
         let mut f = |batch: &[Vec<f64>]| vec![f64::NEG_INFINITY; batch.len()];

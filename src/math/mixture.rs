@@ -120,6 +120,14 @@ impl Mixture {
         sigma.combine(&self.mean(expanded.as_ref()))
     }
 
+    /// Whether every particle's upper bounds hold (see
+    /// [`GaussianProcess::upper_bounds_hold`]): where not, screens compute exact values.
+    pub fn upper_bounds_hold(&self) -> bool {
+        self.particles
+            .iter()
+            .all(GaussianProcess::upper_bounds_hold)
+    }
+
     /// Upper bounds of [`Self::unscented_mean`] at about half its cost: each particle's mean
     /// bound (see [`GaussianProcess::predict_upper_bounds`]), averaged over the particles and
     /// combined over the sigma points as the exact means are. Rounding to nearest is monotone,

@@ -709,11 +709,12 @@ impl Engine {
         // incumbents.
         let global = stage_span!(stage::GLOBAL);
         let budget = maximiser.global_per_dim * dims;
+        let screened = mixture.upper_bounds_hold();
         let mut lattice = match strategy {
-            Strategy::Ubo => {
+            Strategy::Ubo if screened => {
                 ScreenedLattice::new(mixture, &sigma, target, budget * sigma.len(), &mut rng)
             }
-            Strategy::Bo => None,
+            Strategy::Ubo | Strategy::Bo => None,
         };
         let mut stage = lattice
             .as_ref()
@@ -721,10 +722,12 @@ impl Engine {
         let top_up = budget.saturating_sub(stage.len());
         let more = latin_hypercube(top_up, dims, &mut rng);
         match strategy {
-            Strategy::Bo => stage.extend_with_bounds(more, &mut |batch: &[Vec<f64>]| {
-                mixture.expected_improvement_bound(to_matrix(batch, dims).as_ref(), target)
-            }),
-            Strategy::Ubo => stage.extend(more, &mut acquisition),
+            Strategy::Bo if screened => {
+                stage.extend_with_bounds(more, &mut |batch: &[Vec<f64>]| {
+                    mixture.expected_improvement_bound(to_matrix(batch, dims).as_ref(), target)
+                })
+            }
+            Strategy::Ubo | Strategy::Bo => stage.extend(more, &mut acquisition),
         }
         let incumbents: Vec<Vec<f64>> = [&fitted.incumbents.observed, &fitted.incumbents.unscented]
             .into_iter()
@@ -810,14 +813,22 @@ impl Engine {
             // A mean costs a kernel row (n d) per particle and sigma point; its bound about
             // half of that. Exact means only at the observations whose bounds reach the best.
             let work = self.sigma.len() * mixture.particles().len() * n * self.dims;
-            let bounds = in_batches(x.as_ref(), work / 2, &self.stop, |rows| {
-                mixture.unscented_mean_bound(rows, &self.sigma)
-            })?;
             let exact = |rows: &[usize]| {
+                if (self.stop)() {
+                    return Err(EngineError::Interrupted);
+                }
                 let points = Mat::from_fn(rows.len(), self.dims, |r, k| x[(rows[r], k)]);
                 in_batches(points.as_ref(), work, &self.stop, |block| {
                     mixture.unscented_mean(block, &self.sigma)
                 })
+            };
+            let bounds = if mixture.upper_bounds_hold() {
+                in_batches(x.as_ref(), work / 2, &self.stop, |rows| {
+                    mixture.unscented_mean_bound(rows, &self.sigma)
+                })?
+            } else {
+                // Every bound infinite: every value is computed, in batches.
+                vec![f64::INFINITY; n]
             };
             screened_argmax(&bounds, UNSCENTED_INCUMBENT_BATCH, exact)?
                 .expect("at least one observation")
