@@ -122,9 +122,9 @@ impl SliceSettings {
     /// coordinate's standard deviation across `thetas`, at most the coordinate's allowed range
     /// (`lo`, `hi`); the default where that is below [`MIN_SLICE_WIDTH`] or there are fewer
     /// than [`MIN_CHAINS_TO_FIT`] chains, whose spread says nothing of the posterior's (one
-    /// chain, or chains that have not moved from their common start). Neal (2003, sec. 4.1) asks for a
-    /// width of about the slice's typical size; the default, fit for the prior, is 5 to 10
-    /// times that once a few dozen observations narrow the posterior, and shrinking the
+    /// chain, or chains that have not moved from their common start). Neal (2003, sec. 4.1)
+    /// asks for a width of about the slice's typical size; the default, fit for the prior, is 5
+    /// to 10 times that once a few dozen observations narrow the posterior, and shrinking the
     /// bracket back then took most of a coordinate update's likelihood evaluations (6.25 at
     /// n = 160 on the engine benchmark's data, 4.8 with these widths). Fitted at a burn-in and
     /// kept until the next (see the engine's schedule), so that each sweep between them is one

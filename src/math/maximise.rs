@@ -55,43 +55,34 @@ pub fn screened_argmax<E>(
     batch: usize,
     mut exact: impl FnMut(&[usize]) -> Result<Vec<f64>, E>,
 ) -> Result<Option<(usize, f64)>, E> {
-    if bounds.iter().any(|b| b.is_nan()) {
-        let all: Vec<usize> = (0..bounds.len()).collect();
-        let values = exact(&all)?;
-        return Ok(first_largest(all.into_iter().zip(values)));
-    }
+    let screened = !bounds.iter().any(|b| b.is_nan());
     let mut order: Vec<usize> = (0..bounds.len()).collect();
-    order.sort_by(|&a, &b| bounds[b].total_cmp(&bounds[a]).then(a.cmp(&b)));
-    let mut known: Vec<(usize, f64)> = Vec::new();
+    if screened {
+        order.sort_by(|&a, &b| bounds[b].total_cmp(&bounds[a]).then(a.cmp(&b)));
+    }
     let mut best: Option<(usize, f64)> = None;
     for chunk in order.chunks(batch.max(1)) {
         let reach: Vec<usize> = chunk
             .iter()
             .copied()
-            .take_while(|&i| best.is_none_or(|(_, v)| bounds[i] >= v))
+            .take_while(|&i| !screened || best.is_none_or(|(_, v)| bounds[i] >= v))
             .collect();
         if reach.is_empty() {
             break;
         }
-        let values = exact(&reach)?;
-        known.extend(reach.iter().copied().zip(values));
-        known.sort_unstable_by_key(|(i, _)| *i);
-        best = first_largest(known.iter().copied());
+        for (i, v) in reach.iter().copied().zip(exact(&reach)?) {
+            // The larger value, and of equal ones the first, as `argmax` picks it.
+            best = match best {
+                Some((b, bv)) if v > bv || (v == bv && i < b) => Some((i, v)),
+                Some(_) => best,
+                None => Some((i, v)),
+            };
+        }
         if reach.len() < chunk.len() {
             break;
         }
     }
     Ok(best)
-}
-
-/// The first (lowest-index) of the largest values among `(index, value)` in increasing index
-/// order, as `argmax` over all the values would pick it.
-fn first_largest(values: impl Iterator<Item = (usize, f64)>) -> Option<(usize, f64)> {
-    values.fold(None, |best, (i, v)| match best {
-        Some((_, b)) if v > b => Some((i, v)),
-        Some(_) => best,
-        None => Some((i, v)),
-    })
 }
 
 /// A start of [`compass_search`].

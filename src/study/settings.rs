@@ -24,7 +24,8 @@ pub enum Hyperparameters {
     /// the mixture. On the first fit every chain runs `burn_in` sweeps from the prior's centre;
     /// when the data grow, every chain continues from its last state for `sweeps` sweeps per
     /// new observation (at most `max(burn_in, sweeps)`), or burns in again (at least `burn_in`
-    /// sweeps) once the observations have doubled since its last burn-in (see [`crate::study::engine::advance_schedule`]).
+    /// sweeps) once the observations have doubled since its last burn-in (see
+    /// [`crate::study::engine::advance_schedule`]).
     Mcmc {
         particles: usize,
         burn_in: usize,
